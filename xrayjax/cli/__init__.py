@@ -1,0 +1,3 @@
+"""The `xrayjax` command."""
+
+from ._main import main as main
