@@ -1,0 +1,14 @@
+"""Scoring detections: IoU, PASCAL VOC matching, Pr / Re / F1 (eq. 8), the paper's tables."""
+
+from ._evaluate import (
+    EvaluationTable as EvaluationTable,
+    evaluate as evaluate,
+    format_table as format_table,
+)
+from ._iou import iou as iou, iou_matrix as iou_matrix
+from ._matching import (
+    Matching as Matching,
+    PrecisionRecall as PrecisionRecall,
+    match_detections as match_detections,
+    precision_recall_f1 as precision_recall_f1,
+)
