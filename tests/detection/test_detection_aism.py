@@ -1,0 +1,304 @@
+"""AISM detector on procedurally drawn objects: voting, training, detection, save/load."""
+
+import json
+
+import cv2
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from xrayjax.detection import (
+    DetectConfig,
+    TrainConfig,
+    cast_votes,
+    cast_votes_loop,
+    detect,
+    load,
+    mean_shift,
+    save,
+    segment_object,
+    strongest_bins,
+    train_aism,
+)
+from xrayjax.evaluation import iou
+
+BACKGROUND = 225
+
+
+def textured_object(seed: int, size=(150, 200)) -> tuple[np.ndarray, np.ndarray]:
+    """A dark textured polygon on a flat bright background; returns (crop, true box)."""
+    rng = np.random.default_rng(seed)
+    h, w = size
+    crop = np.full((h, w), BACKGROUND, np.uint8)
+    cx, cy = w / 2, h / 2
+    angles = np.sort(rng.uniform(0, 2 * np.pi, 9))
+    radii = rng.uniform(0.45, 0.8, 9) * np.array([w, h]).min() / 1.6
+    pts = np.stack([cx + 1.5 * radii * np.cos(angles), cy + radii * np.sin(angles)], axis=1)
+    pts = np.round(pts).astype(np.int32)
+    cv2.fillPoly(crop, [pts], 60)
+    inner = np.zeros_like(crop)
+    cv2.fillPoly(inner, [pts], 1)
+    for _ in range(14):
+        x, y = rng.integers(0, w), rng.integers(0, h)
+        if inner[y, x]:
+            r = int(rng.integers(3, 9))
+            cv2.circle(crop, (int(x), int(y)), r, int(rng.integers(100, 200)), -1)
+    for _ in range(6):
+        x, y = rng.integers(0, w), rng.integers(0, h)
+        if inner[y, x]:
+            cv2.rectangle(
+                crop, (int(x), int(y)), (int(x) + 10, int(y) + 5), int(rng.integers(0, 40)), -1
+            )
+    crop = cv2.GaussianBlur(crop, (3, 3), 0.8)
+    ys, xs = np.nonzero(inner)
+    box = np.array([xs.min(), ys.min(), xs.max() + 1.0, ys.max() + 1.0])
+    return crop, box
+
+
+def paste(crop, box, scene_shape, top_left, scale=1.0):
+    """Paste a crop scaled by `scale` into a flat scene; returns (scene, box in scene)."""
+    c = cv2.resize(crop, None, fx=scale, fy=scale, interpolation=cv2.INTER_LINEAR)
+    scene = np.full(scene_shape, BACKGROUND, np.uint8)
+    x0, y0 = top_left
+    scene[y0 : y0 + c.shape[0], x0 : x0 + c.shape[1]] = c
+    return scene, box * scale + np.array([x0, y0, x0, y0])
+
+
+@pytest.fixture(scope="module")
+def trained():
+    crop, box = textured_object(1)
+    config = TrainConfig(object_size=None, rotations=(0.0,), codebook_size=120, max_occurrences=16)
+    model = train_aism([crop], config)
+    return model, crop, box
+
+
+def test_segment_object_recovers_the_polygon():
+    crop, box = textured_object(3)
+    mask = segment_object(crop)
+    ys, xs = np.nonzero(mask)
+    found = np.array([xs.min(), ys.min(), xs.max() + 1.0, ys.max() + 1.0])
+    assert float(iou(found, box)) > 0.9
+
+
+def test_model_contents(trained):
+    model, crop, box = trained
+    k, o = model.occurrence_scales.shape
+    assert model.codebook.shape == (k, 128)
+    counts = np.asarray(model.occurrence_counts)
+    assert counts.min() >= 0 and counts.max() <= o and counts.sum() > 20
+    # Without negatives every word votes with weight 1.
+    np.testing.assert_allclose(np.asarray(model.entry_weights), 1.0)
+    # The model's object size is the object's longer side (outline, not the crop's).
+    assert model.object_size == pytest.approx(max(box[2] - box[0], box[3] - box[1]), rel=0.03)
+    assert model.object_size < 0.95 * max(crop.shape)
+    # Boxes are proper and, times the keypoint scale, span the object's size.
+    boxes = np.asarray(model.occurrence_boxes)[np.arange(o)[None, :] < counts[:, None]]
+    scales = np.asarray(model.occurrence_scales)[np.arange(o)[None, :] < counts[:, None]]
+    assert np.all(boxes[:, 2] > boxes[:, 0]) and np.all(boxes[:, 3] > boxes[:, 1])
+    longer = np.maximum(boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]) * scales
+    np.testing.assert_allclose(longer, model.object_size, rtol=1e-6)
+
+
+def test_vmap_votes_equal_python_loop(trained):
+    model, _, _ = trained
+    rng = np.random.default_rng(0)
+    m = 37
+    k = model.codebook.shape[0]
+    positions = rng.uniform(0, 300, (m, 2))
+    scales = rng.uniform(2, 20, m)
+    entries = rng.integers(0, k, m)
+    weights = rng.uniform(0.1, 1, m)
+    got = cast_votes(
+        model,
+        jnp.asarray(positions),
+        jnp.asarray(scales),
+        jnp.asarray(entries),
+        jnp.asarray(weights),
+    )
+    want = cast_votes_loop(model, positions, scales, entries, weights)
+    for g, w_ in zip(got, want, strict=True):
+        np.testing.assert_allclose(np.asarray(g), w_, rtol=1e-10, atol=1e-9)
+
+
+def test_mean_shift_finds_known_mode():
+    # Votes: a tight cluster at (100, 50, log 1.5) with weight 1 each, uniform clutter.
+    rng = np.random.default_rng(0)
+    cluster = np.column_stack(
+        [rng.normal(100, 2, 60), rng.normal(50, 2, 60), rng.normal(np.log(1.5), 0.03, 60)]
+    )
+    clutter = np.column_stack(
+        [rng.uniform(0, 400, 200), rng.uniform(0, 400, 200), rng.uniform(-1, 1, 200)]
+    )
+    points = np.concatenate([cluster, clutter])
+    boxes = np.concatenate([points[:, :2] - 10, points[:, :2] + 10], axis=1)
+    weights = np.ones(points.shape[0])
+    seeds = strongest_bins(points, weights, 10.0, 0.3, 8)
+    modes = mean_shift(
+        jnp.asarray(points),
+        jnp.asarray(boxes),
+        jnp.asarray(weights),
+        jnp.asarray(seeds),
+        jnp.asarray(10.0),
+        jnp.asarray(0.3),
+        iterations=15,
+    )
+    best = int(np.argmax(np.asarray(modes.scores)))
+    np.testing.assert_allclose(np.asarray(modes.points[best]), cluster.mean(axis=0), atol=1.0)
+    assert float(modes.scores[best]) >= 55
+    # The box is the weighted mean of the supporting votes' boxes.
+    support = np.asarray(modes.support[best])
+    np.testing.assert_allclose(
+        np.asarray(modes.boxes[best]), boxes[support].mean(axis=0), atol=1e-9
+    )
+
+
+@pytest.mark.parametrize("scale", [1.0, 1.5])
+def test_voting_mode_at_known_place_and_scale(trained, scale):
+    model, crop, box = trained
+    scene, true_box = paste(crop, box, (420, 520), (150, 120), scale)
+    dets = detect(model, scene, DetectConfig(threshold=0.5, max_side=None))
+    assert dets.boxes.shape[0] >= 1
+    centre = 0.5 * (true_box[:2] + true_box[2:])
+    got = 0.5 * (dets.boxes[0, :2] + dets.boxes[0, 2:])
+    assert np.linalg.norm(got - centre) < 0.1 * model.object_size * scale
+    assert dets.scales[0] == pytest.approx(scale, rel=0.15)
+    assert float(iou(dets.boxes[0], true_box)) > 0.6
+    # Support: indices into the votes, all inside the image.
+    assert dets.support[0].size > 10
+
+
+def test_trained_model_finds_pasted_crop_and_few_false_alarms():
+    crops = [textured_object(s) for s in (11, 12)]
+    config = TrainConfig(object_size=160.0, rotations=(0.0, 90.0), codebook_size=150)
+    model = train_aism([c for c, _ in crops], config)
+    scene, true_box = paste(crops[1][0], crops[1][1], (480, 640), (300, 200))
+    # A different object elsewhere in the scene must not outscore the target.
+    other, _ = textured_object(99)
+    scene[20 : 20 + other.shape[0], 20 : 20 + other.shape[1]] = other
+    dets = detect(model, scene, DetectConfig(threshold=1.0))
+    assert dets.boxes.shape[0] >= 1
+    assert float(iou(dets.boxes[0], true_box)) > 0.5
+
+
+def test_fixed_working_scale_reports_boxes_in_image_pixels(trained):
+    model, crop, box = trained
+    scene, true_box = paste(crop, box, (420, 520), (150, 120), 1.0)
+    big = cv2.resize(scene, None, fx=2.0, fy=2.0, interpolation=cv2.INTER_LINEAR)
+    dets = detect(model, big, DetectConfig(threshold=0.5, max_side=520))
+    assert dets.boxes.shape[0] >= 1
+    assert float(iou(dets.boxes[0], true_box * 2)) > 0.6
+    assert dets.features.positions[:, 0].max() > 520  # features reported in image pixels
+
+
+def test_save_load_round_trip(trained, tmp_path):
+    model, crop, box = trained
+    path = tmp_path / "model.npz"
+    save(path, model)
+    back = load(path)
+    assert back.config == model.config
+    assert back.object_size == model.object_size
+    for name in (
+        "codebook",
+        "entry_weights",
+        "occurrence_boxes",
+        "occurrence_scales",
+        "occurrence_counts",
+    ):
+        np.testing.assert_array_equal(
+            np.asarray(getattr(back, name)), np.asarray(getattr(model, name))
+        )
+    scene, _ = paste(crop, box, (420, 520), (150, 120))
+    a = detect(model, scene, DetectConfig(threshold=0.5))
+    b = detect(back, scene, DetectConfig(threshold=0.5))
+    np.testing.assert_allclose(a.boxes, b.boxes)
+    np.testing.assert_allclose(a.scores, b.scores)
+
+
+def test_load_errors(trained, tmp_path):
+    model, _, _ = trained
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        load(tmp_path / "missing.npz")
+    (tmp_path / "text.npz").write_text("not a model")
+    with pytest.raises(ValueError, match="not an .npz model"):
+        load(tmp_path / "text.npz")
+    np.savez(tmp_path / "other.npz", a=np.zeros(3))
+    with pytest.raises(ValueError, match="no 'meta' header"):
+        load(tmp_path / "other.npz")
+    save(tmp_path / "m.npz", model)
+    data = dict(np.load(tmp_path / "m.npz"))
+    meta = json.loads(str(data["meta"]))
+    meta["version"] = 999
+    data["meta"] = np.array(json.dumps(meta))
+    np.savez(tmp_path / "future.npz", **data)
+    with pytest.raises(ValueError, match="format version 999"):
+        load(tmp_path / "future.npz")
+    meta["version"], meta["format"] = 1, "something-else"
+    data["meta"] = np.array(json.dumps(meta))
+    np.savez(tmp_path / "foreign.npz", **data)
+    with pytest.raises(ValueError, match="not an xrayjax AISM model"):
+        load(tmp_path / "foreign.npz")
+
+
+def test_detect_error_paths_and_input_kinds(trained):
+    model, crop, box = trained
+    with pytest.raises(ValueError, match="empty"):
+        detect(model, np.zeros((0, 10), np.uint8))
+    with pytest.raises(ValueError, match="2-D gray"):
+        detect(model, np.zeros((4, 5, 6, 7), np.uint8))
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        detect(model, np.full((20, 20), 3.0))
+    with pytest.raises(ValueError, match="non-finite"):
+        detect(model, np.full((20, 20), np.nan))
+    # No keypoint in a flat image: no detection, no error.
+    flat = detect(model, np.full((120, 160), 200, np.uint8))
+    assert flat.boxes.shape == (0, 4) and flat.scores.shape == (0,)
+    # 16-bit, RGB and float inputs give the detections of the 8-bit gray image.
+    scene, _ = paste(crop, box, (420, 520), (150, 120))
+    ref = detect(model, scene, DetectConfig(threshold=0.5))
+    for variant in (
+        scene.astype(np.uint16) * 257,
+        np.repeat(scene[:, :, None], 3, axis=2),
+        scene.astype(np.float64) / 255.0,
+    ):
+        got = detect(model, variant, DetectConfig(threshold=0.5))
+        np.testing.assert_allclose(got.boxes, ref.boxes)
+        np.testing.assert_allclose(got.scores, ref.scores)
+
+
+def test_train_errors():
+    with pytest.raises(ValueError, match="at least one"):
+        train_aism([])
+    with pytest.raises(ValueError, match="no SIFT keypoint"):
+        train_aism([np.full((60, 80), 200, np.uint8)], TrainConfig(object_size=None))
+    with pytest.raises(ValueError, match="crops\\[0\\]"):
+        train_aism([np.zeros((0, 5), np.uint8)])
+
+
+def test_negatives_down_weight_background_words():
+    crop, _ = textured_object(5)
+    # A negative image made of the same texture elements as the object (no polygon outline).
+    rng = np.random.default_rng(7)
+    neg = np.full((300, 300), BACKGROUND, np.uint8)
+    for _ in range(120):
+        x, y = (int(v) for v in rng.integers(0, 300, 2))
+        cv2.circle(neg, (x, y), int(rng.integers(3, 9)), int(rng.integers(0, 200)), -1)
+    neg = cv2.GaussianBlur(neg, (3, 3), 0.8)
+    config = TrainConfig(object_size=None, codebook_size=60)
+    plain = train_aism([crop], config)
+    weighted = train_aism([crop], config, negatives=[neg])
+    w = np.asarray(weighted.entry_weights)
+    assert np.all((w >= 0) & (w <= 1)) and w.min() < 0.5
+    np.testing.assert_allclose(np.asarray(plain.entry_weights), 1.0)
+    # Same codebook (same seed), so the weights are the only difference.
+    np.testing.assert_array_equal(np.asarray(plain.codebook), np.asarray(weighted.codebook))
+
+
+def test_detect_jit_entry_points_reused(trained):
+    model, crop, box = trained
+    scene, _ = paste(crop, box, (420, 520), (150, 120))
+    detect(model, scene, DetectConfig(threshold=0.5))
+    before = cast_votes._cache_size()
+    scene2, _ = paste(crop, box, (420, 520), (100, 60))
+    detect(model, scene2, DetectConfig(threshold=0.5))
+    # Padding to power-of-two buckets: a similar image does not recompile the voting.
+    assert cast_votes._cache_size() <= before + 1

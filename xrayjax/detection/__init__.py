@@ -1,0 +1,34 @@
+"""Single-view detection: SIFT features, k-means codebook, the AISM detector (training,
+Hough voting with vmap, mean-shift modes, boxes) and pose estimation (eq. 1)."""
+
+from ._detect import (
+    DetectConfig as DetectConfig,
+    Detections as Detections,
+    detect as detect,
+    match_codebook as match_codebook,
+)
+from ._features import Features as Features, sift as sift
+from ._image import shrink_to as shrink_to, to_gray8 as to_gray8
+from ._kmeans import KMeansResult as KMeansResult, kmeans as kmeans
+from ._model import (
+    AISMModel as AISMModel,
+    TrainConfig as TrainConfig,
+    load as load,
+    save as save,
+    train_aism as train_aism,
+)
+from ._pose import (
+    PoseEstimate as PoseEstimate,
+    PoseLibrary as PoseLibrary,
+    estimate_pose as estimate_pose,
+    set_distance as set_distance,
+)
+from ._segment import segment_object as segment_object
+from ._voting import (
+    Modes as Modes,
+    Votes as Votes,
+    cast_votes as cast_votes,
+    cast_votes_loop as cast_votes_loop,
+    mean_shift as mean_shift,
+    strongest_bins as strongest_bins,
+)

@@ -1,0 +1,248 @@
+"""AISM detection: match, vote, find modes, merge, box, threshold."""
+
+import dataclasses
+import functools
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._features import Features
+from ._image import shrink_to, to_gray8
+from ._kmeans import squared_distances
+from ._model import AISMModel
+from ._voting import Votes, cast_votes, mean_shift, strongest_bins
+
+
+@dataclasses.dataclass(frozen=True)
+class DetectConfig:
+    """Settings of `detect`.
+
+    - `max_side`: images are shrunk so that their longer side is at most this many pixels
+      (the fixed working pixel scale; smaller images are used as they are). `None`: never.
+    - `match_distance`: a keypoint matches every codebook entry within this Euclidean
+      descriptor distance (unit-norm descriptors), at most `max_matches` nearest ones.
+    - `scale_range`: votes for objects outside this range of relative scale
+      (object size / training object size, in working pixels) are dropped.
+    - `bandwidth`: spatial kernel radius as a fraction of the training object size
+      (scaled by the vote's relative scale); `scale_bandwidth`: kernel radius in log s.
+    - `n_seeds`, `iterations`: mean-shift starts (strongest bins) and steps.
+    - `merge_iou`: a candidate whose box overlaps a stronger one by more than this IoU, or
+      lies mostly (> 0.7 of its area) inside it, is merged into it.
+    - `threshold`: smallest score kept (score = summed vote weight of the mode).
+    - `max_detections`: most detections returned.
+    """
+
+    max_side: int | None = 800
+    match_distance: float = 0.45
+    max_matches: int = 4
+    scale_range: tuple[float, float] = (0.4, 2.5)
+    bandwidth: float = 0.12
+    scale_bandwidth: float = 0.35
+    n_seeds: int = 48
+    iterations: int = 10
+    merge_iou: float = 0.2
+    threshold: float = 2.0
+    max_detections: int = 10
+
+
+class Detections(NamedTuple):
+    """Result of `detect`, strongest first, in the input image's own pixels.
+
+    - `boxes`: `(K, 4)` boxes `(x1, y1, x2, y2)`; `scores`: `(K,)`; `scales`: `(K,)`
+      relative object scale of each mode.
+    - `support`: tuple of K index arrays into `votes`, the votes inside each mode's kernel.
+    - `votes`: all votes (`Votes`, in image pixels, log s of the working scale).
+    - `features`: the test image's SIFT features (image pixels).
+    """
+
+    boxes: np.ndarray
+    scores: np.ndarray
+    scales: np.ndarray
+    support: tuple
+    votes: Votes
+    features: Features
+
+    def features_of(self, k: int) -> Features:
+        """The keypoints whose votes support detection `k` (for `estimate_pose`)."""
+        idx = np.unique(np.asarray(self.votes.features)[self.support[k]])
+        return self.features.select(idx)
+
+
+def _bucket(n: int, minimum: int = 256) -> int:
+    """Padded size (a power of two) so that jitted stages compile for few shapes."""
+    return max(minimum, 1 << int(np.ceil(np.log2(max(n, 1)))))
+
+
+@functools.partial(jax.jit, static_argnames=("max_matches",))
+def _match(descriptors, codebook, max_distance, max_matches: int):
+    d2 = squared_distances(descriptors, codebook)
+    neg, idx = jax.lax.top_k(-d2, max_matches)
+    ok = -neg <= max_distance**2
+    return idx, ok
+
+
+def match_codebook(model: AISMModel, descriptors: np.ndarray, config: DetectConfig):
+    """Matches of test descriptors to the codebook: every entry within
+    `config.match_distance` (at most `config.max_matches` nearest), weight 1 / |matches|.
+
+    **Returns:**
+
+    `(feature_index (M,), entry (M,), weight (M,))` NumPy arrays.
+    """
+    n = descriptors.shape[0]
+    k = int(model.codebook.shape[0])
+    if n == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+    padded = np.zeros((_bucket(n), 128), np.float32)
+    padded[:n] = descriptors
+    mm = int(min(config.max_matches, k))
+    idx, ok = _match(jnp.asarray(padded), model.codebook, jnp.float32(config.match_distance), mm)
+    idx, ok = np.asarray(idx)[:n], np.asarray(ok)[:n]
+    per_feature = ok.sum(axis=1)
+    feat, slot = np.nonzero(ok)
+    return feat, idx[feat, slot], 1.0 / per_feature[feat]
+
+
+def _merge(boxes: np.ndarray, scores: np.ndarray, merge_iou: float) -> list[int]:
+    keep: list[int] = []
+    for i in np.argsort(-scores, kind="stable"):
+        b = boxes[i]
+        area = max(b[2] - b[0], 0) * max(b[3] - b[1], 0)
+        ok = True
+        for j in keep:
+            c = boxes[j]
+            w = max(0.0, min(b[2], c[2]) - max(b[0], c[0]))
+            h = max(0.0, min(b[3], c[3]) - max(b[1], c[1]))
+            inter = w * h
+            other = max(c[2] - c[0], 0) * max(c[3] - c[1], 0)
+            union = area + other - inter
+            if (union > 0 and inter / union > merge_iou) or (area > 0 and inter / area > 0.7):
+                ok = False
+                break
+        if ok:
+            keep.append(int(i))
+    return keep
+
+
+def _empty(features: Features, dtype) -> Detections:
+    votes = Votes(
+        jnp.zeros((0, 3), dtype),
+        jnp.zeros((0, 4), dtype),
+        jnp.zeros((0,), dtype),
+        jnp.zeros((0,), int),
+    )
+    return Detections(np.zeros((0, 4)), np.zeros(0), np.zeros(0), (), votes, features)
+
+
+def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) -> Detections:
+    """Detect the model's object in an image (the AISM's voting and mode search).
+
+    1. The image is brought to the working pixel scale (`config.max_side`) and its SIFT
+       features are computed with the model's settings.
+    2. Each keypoint matches every codebook entry within `config.match_distance` (weight
+       1 / |matches|); each match casts one vote per occurrence of its entry (`cast_votes`,
+       vmapped over the matches): object centre, relative scale, box, weight
+       `w_entry / (|matches| |occurrences|)`.
+    3. Mean-shift in (x, y, log s) with a scale-adaptive kernel (`mean_shift`) from the
+       strongest histogram bins finds the modes; a mode's score is its summed vote weight
+       and its box the weighted mean of the boxes its votes imply.
+    4. Overlapping candidates are merged (the stronger kept), scores below
+       `config.threshold` dropped, boxes mapped back to the image's own pixels.
+
+    **Arguments:**
+
+    - `model`: a trained `AISMModel`.
+    - `image`: 2-D image (uint8, uint16, bool, float in [0, 1]) or `(H, W, 3)` colour.
+    - `config`: a `DetectConfig`.
+
+    **Returns:**
+
+    `Detections` (boxes, scores, scales, support, votes, features), strongest first;
+    K = 0 when nothing passes (also for an image without keypoints).
+    """
+    gray = to_gray8(image)
+    small, factor = shrink_to(gray, config.max_side)
+    feats = model.sift(small)
+    dtype = model.occurrence_boxes.dtype
+    image_feats = feats.transformed(1.0 / factor)
+    if feats.n_keypoints == 0:
+        return _empty(image_feats, dtype)
+    feat_idx, entries, match_w = match_codebook(model, feats.descriptors, config)
+    m = feat_idx.shape[0]
+    if m == 0:
+        return _empty(image_feats, dtype)
+    mp = _bucket(m)
+    pos = np.zeros((mp, 2))
+    pos[:m] = feats.positions[feat_idx]
+    sc = np.ones(mp)
+    sc[:m] = feats.scales[feat_idx]
+    ent = np.zeros(mp, np.int64)
+    ent[:m] = entries
+    w = np.zeros(mp)
+    w[:m] = match_w
+    points, boxes, weights = cast_votes(
+        model,
+        jnp.asarray(pos, dtype),
+        jnp.asarray(sc, dtype),
+        jnp.asarray(ent).astype(int),
+        jnp.asarray(w, dtype),
+    )
+    o = points.shape[1]
+    points = np.asarray(points).reshape(-1, 3)
+    boxes = np.asarray(boxes).reshape(-1, 4)
+    weights = np.asarray(weights).reshape(-1)
+    vote_feat = np.repeat(np.concatenate([feat_idx, np.zeros(mp - m, np.int64)]), o)
+    lo, hi = np.log(config.scale_range[0]), np.log(config.scale_range[1])
+    keep = (weights > 0) & (points[:, 2] >= lo) & (points[:, 2] <= hi)
+    points, boxes, weights, vote_feat = points[keep], boxes[keep], weights[keep], vote_feat[keep]
+    v = points.shape[0]
+    if v == 0:
+        return _empty(image_feats, dtype)
+    radius = config.bandwidth * model.object_size
+    seeds = strongest_bins(points, weights, radius, config.scale_bandwidth, config.n_seeds)
+    vp = _bucket(v, 1024)
+    pad = lambda a, width: (
+        np.concatenate([a, np.zeros((vp - v, *a.shape[1:]), a.dtype)]) if width else a
+    )
+    ps, bs, ws = pad(points, 1), pad(boxes, 1), pad(weights, 1)
+    sp = np.zeros((config.n_seeds, 3))
+    sp[: seeds.shape[0]] = seeds
+    modes = mean_shift(
+        jnp.asarray(ps, dtype),
+        jnp.asarray(bs, dtype),
+        jnp.asarray(ws, dtype),
+        jnp.asarray(sp, dtype),
+        jnp.asarray(radius, dtype),
+        jnp.asarray(config.scale_bandwidth, dtype),
+        iterations=config.iterations,
+    )
+    n_seeds = seeds.shape[0]
+    m_scores = np.asarray(modes.scores)[:n_seeds]
+    m_boxes = np.asarray(modes.boxes)[:n_seeds]
+    m_points = np.asarray(modes.points)[:n_seeds]
+    m_support = np.asarray(modes.support)[:n_seeds, :v]
+    keep = [
+        i for i in _merge(m_boxes, m_scores, config.merge_iou) if m_scores[i] >= config.threshold
+    ]
+    keep = keep[: config.max_detections]
+    inv = 1.0 / factor
+    h, wd = gray.shape
+    out_boxes = m_boxes[keep] * inv if keep else np.zeros((0, 4))
+    if keep:
+        out_boxes = np.clip(out_boxes, 0, [wd, h, wd, h])
+    votes_img = Votes(
+        jnp.asarray(np.concatenate([points[:, :2] * inv, points[:, 2:]], axis=1), dtype),
+        jnp.asarray(boxes * inv, dtype),
+        jnp.asarray(weights, dtype),
+        jnp.asarray(vote_feat).astype(int),
+    )
+    return Detections(
+        boxes=out_boxes,
+        scores=m_scores[keep],
+        scales=np.exp(m_points[keep, 2]) if keep else np.zeros(0),
+        support=tuple(np.nonzero(m_support[i])[0] for i in keep),
+        votes=votes_img,
+        features=image_feats,
+    )

@@ -1,0 +1,74 @@
+"""Image input: conversion to 8-bit gray and the fixed working pixel scale."""
+
+from typing import Any
+
+import cv2
+import numpy as np
+
+
+def to_gray8(image: Any, name: str = "image") -> np.ndarray:
+    """Convert an image to a 2-D uint8 array, the input SIFT works on.
+
+    Accepted: 2-D gray or `(H, W, 3|4)` colour (RGB order assumed, converted to gray);
+    uint8 as is, uint16 divided by 257 (full range kept), bool to 0/255, floating point
+    with values in [0, 1] (an X-ray transmission image) times 255.
+
+    **Arguments:**
+
+    - `image`: array-like image.
+    - `name`: the argument name used in error messages.
+
+    **Returns:**
+
+    The `(H, W)` uint8 image.
+    """
+    img = np.asarray(image)
+    if img.ndim == 3 and img.shape[2] in (3, 4):
+        dtype = img.dtype
+        gray = img[:, :, :3].astype(np.float64) @ np.array([0.299, 0.587, 0.114])
+        img = (
+            gray.astype(dtype)
+            if np.issubdtype(dtype, np.floating)
+            else np.round(gray).astype(dtype)
+        )
+    if img.ndim != 2:
+        raise ValueError(
+            f"{name}: expected a 2-D gray or (H, W, 3) colour image, got shape {img.shape}"
+        )
+    if img.shape[0] == 0 or img.shape[1] == 0:
+        raise ValueError(f"{name}: the image is empty (shape {img.shape})")
+    if img.dtype == np.uint8:
+        return img
+    if img.dtype == np.bool_:
+        return img.astype(np.uint8) * 255
+    if img.dtype == np.uint16:
+        return ((img.astype(np.uint32) + 128) // 257).astype(np.uint8)
+    if np.issubdtype(img.dtype, np.floating):
+        if not np.all(np.isfinite(img)):
+            raise ValueError(f"{name}: the image contains non-finite values")
+        lo, hi = float(img.min()), float(img.max())
+        if lo < 0.0 or hi > 1.0:
+            raise ValueError(
+                f"{name}: floating-point images must hold values in [0, 1], got [{lo:g}, {hi:g}]"
+            )
+        return np.round(img * 255.0).astype(np.uint8)
+    raise ValueError(
+        f"{name}: unsupported dtype {img.dtype} (expected uint8, uint16, bool or float)"
+    )
+
+
+def shrink_to(image: np.ndarray, max_side: int | None) -> tuple[np.ndarray, float]:
+    """Shrink `image` so that its longer side is at most `max_side` pixels (never enlarged).
+
+    **Returns:**
+
+    `(resized, factor)` with `factor` = new pixels per original pixel (1.0 when unchanged).
+    """
+    if max_side is None:
+        return image, 1.0
+    h, w = image.shape[:2]
+    factor = min(1.0, float(max_side) / max(h, w))
+    if factor >= 1.0:
+        return image, 1.0
+    size = (max(1, round(w * factor)), max(1, round(h * factor)))
+    return cv2.resize(image, size, interpolation=cv2.INTER_AREA), factor
