@@ -1,0 +1,21 @@
+"""Calibration of X-ray views: marker detection, correspondence, DLT, optimistix refinement,
+a parametric rotation-stage rig and distortion fits from a hole plate."""
+
+from ._assignment import linear_sum_assignment as linear_sum_assignment
+from ._dlt import dlt as dlt, normalizing_transform as normalizing_transform
+from ._markers import detect_markers as detect_markers, noise_sigma as noise_sigma
+from ._matching import (
+    assign_points as assign_points,
+    grid_indices as grid_indices,
+    match_markers as match_markers,
+)
+from ._plate import (
+    PlateDistortion as PlateDistortion,
+    cubic_monomials as cubic_monomials,
+    fit_plate_distortion as fit_plate_distortion,
+)
+from ._refine import (
+    CalibrationResult as CalibrationResult,
+    refine_projection as refine_projection,
+    robust_weights as robust_weights,
+)

@@ -1,0 +1,204 @@
+"""Refinement of a projection matrix by Levenberg-Marquardt on the reprojection error."""
+
+from typing import Literal
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+from jaxtyping import Array, ArrayLike, Bool, Float, Int
+
+from ._checks import as_float_array, check_correspondences
+from ._dlt import apply_transform, normalizing_transform, project_points
+
+Loss = Literal["l2", "huber", "cauchy"]
+_LOSSES = ("l2", "huber", "cauchy")
+
+
+class CalibrationResult(eqx.Module):
+    """Outcome of a calibration fit.
+
+    **Fields:**
+
+    - `P`: the fitted projection matrix `(3, 4)`, unit Frobenius norm.
+    - `residuals`: `(n, 2)` reprojection residuals `project(P, X) - x` in pixels.
+    - `errors`: `(n,)` their lengths in pixels.
+    - `inliers`: `(n,)` points whose error is at most the inlier threshold (all points for l2).
+    - `rms`: root mean square reprojection error over all points, pixels (per point, i.e.
+      `sqrt(mean(errors**2))`).
+    - `inlier_rms`: the same over the inliers.
+    - `result`: the `optimistix.RESULTS` code of the (last) least-squares solve.
+    - `steps`: number of Levenberg-Marquardt steps taken (summed over reweighting rounds).
+    - `success`: true only if the solver succeeded, everything is finite, at least 6 points
+      are inliers and `inlier_rms <= max_rms`. A failed or poor fit is never a success.
+    """
+
+    P: Float[Array, "3 4"]
+    residuals: Float[Array, "n 2"]
+    errors: Float[Array, " n"]
+    inliers: Bool[Array, " n"]
+    rms: Float[Array, ""]
+    inlier_rms: Float[Array, ""]
+    result: optx.RESULTS
+    steps: Int[Array, ""]
+    success: Bool[Array, ""]
+
+
+def robust_weights(errors: Float[Array, "*n"], loss: Loss, scale: ArrayLike) -> Float[Array, "*n"]:
+    """Iteratively-reweighted-least-squares weights `w(e) = rho'(e^2)` of a loss on the
+    error length `e`: 1 (l2), `min(1, c/e)` (Huber), `1/(1 + (e/c)^2)` (Cauchy), `c = scale`.
+    """
+    if loss == "l2":
+        return jnp.ones_like(errors)
+    if loss == "huber":
+        return jnp.minimum(1.0, scale / jnp.maximum(errors, jnp.finfo(errors.dtype).tiny))
+    if loss == "cauchy":
+        return 1.0 / (1.0 + (errors / scale) ** 2)
+    raise ValueError(f"loss: expected one of {_LOSSES}, got {loss!r}")
+
+
+def _projection_residuals(d: Float[Array, " 11"], args) -> Float[Array, "n 2"]:
+    # Chart of projective 3x4 matrices around Pn0: Pn0 + basis @ d, with basis orthogonal to Pn0
+    # (11 parameters: the scale gauge is fixed). Coordinates are Hartley-normalised; dividing by
+    # the image normalisation scale gives the residuals back in pixels.
+    Pn0, basis, Xn, xn, pixel_scale, sqrt_w = args
+    Pn = Pn0 + (basis @ d).reshape(3, 4)
+    return (project_points(Pn, Xn) - xn) / pixel_scale * sqrt_w[:, None]
+
+
+def _tangent_basis(p: Float[Array, " 12"]) -> Float[Array, "12 11"]:
+    _, _, vt = jnp.linalg.svd(p[None, :], full_matrices=True)
+    return vt[1:].T
+
+
+def _summary(P, X, x, inlier_threshold, max_rms, result, steps) -> CalibrationResult:
+    residuals = project_points(P, X) - x
+    errors = jnp.linalg.norm(residuals, axis=-1)
+    finite = jnp.all(jnp.isfinite(residuals)) & jnp.all(jnp.isfinite(P))
+    inliers = errors <= inlier_threshold
+    n_in = jnp.sum(inliers)
+    rms = jnp.sqrt(jnp.mean(errors**2))
+    inlier_rms = jnp.sqrt(
+        jnp.sum(jnp.where(inliers, errors**2, 0.0)) / jnp.maximum(n_in, 1).astype(errors.dtype)
+    )
+    success = (result == optx.RESULTS.successful) & finite & (n_in >= 6) & (inlier_rms <= max_rms)
+    return CalibrationResult(
+        P=P,
+        residuals=residuals,
+        errors=errors,
+        inliers=inliers,
+        rms=rms,
+        inlier_rms=inlier_rms,
+        result=result,
+        steps=steps,
+        success=success,
+    )
+
+
+@eqx.filter_jit
+def _refine(P0, X, x, loss, loss_scale, inlier_threshold, max_rms, rounds, rtol, atol, max_steps):
+    T3 = normalizing_transform(X)
+    T2 = normalizing_transform(x)
+    Xn = apply_transform(T3, X)
+    xn = apply_transform(T2, x)
+    Pn0 = T2 @ P0 @ jnp.linalg.inv(T3)
+    Pn0 = Pn0 / jnp.linalg.norm(Pn0)
+    basis = _tangent_basis(Pn0.reshape(-1))
+    pixel_scale = T2[0, 0]
+    solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
+
+    def errors_at(d):
+        unweighted = (Pn0, basis, Xn, xn, pixel_scale, jnp.ones(X.shape[0], X.dtype))
+        return jnp.linalg.norm(_projection_residuals(d, unweighted), axis=-1)
+
+    def solve(d, sqrt_w):
+        args = (Pn0, basis, Xn, xn, pixel_scale, sqrt_w)
+        sol = optx.least_squares(
+            _projection_residuals, solver, d, args, max_steps=max_steps, throw=False
+        )
+        return sol.value, sol.result, sol.stats["num_steps"]
+
+    d0 = jnp.zeros(11, X.dtype)
+    d, result, steps = solve(d0, jnp.sqrt(robust_weights(errors_at(d0), loss, loss_scale)))
+
+    def reweight(_, carry):
+        d, _result, steps = carry
+        d, result, more = solve(d, jnp.sqrt(robust_weights(errors_at(d), loss, loss_scale)))
+        return d, result, steps + more
+
+    if rounds > 1:
+        d, result, steps = jax.lax.fori_loop(1, rounds, reweight, (d, result, steps))
+    Pn = Pn0 + (basis @ d).reshape(3, 4)
+    P = jnp.linalg.solve(T2, Pn @ T3)
+    P = P / jnp.linalg.norm(P)
+    return _summary(P, X, x, inlier_threshold, max_rms, result, steps)
+
+
+def refine_projection(
+    P0: Float[ArrayLike, "3 4"],
+    X: Float[ArrayLike, "n 3"],
+    x: Float[ArrayLike, "n 2"],
+    loss: Loss = "l2",
+    *,
+    loss_scale: float = 1.0,
+    inlier_threshold: float | None = None,
+    max_rms: float = 1.0,
+    reweighting_rounds: int = 10,
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_steps: int = 256,
+) -> CalibrationResult:
+    """Refine a projection matrix by minimising the reprojection error (Hartley & Zisserman
+    sec. 7.2, "gold standard") with `optimistix.least_squares` and Levenberg-Marquardt.
+
+    The cost is `sum_i rho(|project(P, X_i) - x_i|^2)` in pixels. The scale gauge of `P` is
+    fixed by a chart of 11 parameters on the plane through `P0` orthogonal to it (Hartley
+    normalised coordinates); robust losses are minimised by iteratively reweighted least
+    squares: each round scales the residuals of point i by `sqrt(w_i)`, `w_i` the loss weight
+    (`robust_weights`) at the previous round's errors. Use float64 (`jax_enable_x64`): in
+    float32 the fit works with looser default tolerances.
+
+    **Arguments:**
+
+    - `P0`: initial projection matrix `(3, 4)`, e.g. from `dlt`.
+    - `X`: `(n, 3)` 3D marker positions, `n >= 6`.
+    - `x`: `(n, 2)` their measured pixels `(x, y)`.
+    - `loss`: `"l2"`, `"huber"` or `"cauchy"`.
+    - `loss_scale`: the robust loss's scale `c` in pixels (errors beyond it are down-weighted).
+    - `inlier_threshold`: error (pixels) up to which a point counts as an inlier; default
+      `3 * loss_scale` for robust losses and all points for l2.
+    - `max_rms`: a fit whose inlier RMS exceeds this (pixels) is reported as not a success.
+    - `reweighting_rounds`: rounds of reweighting for the robust losses (l2 uses one solve).
+    - `rtol`, `atol`: Levenberg-Marquardt tolerances (default 1e-10 in float64, 1e-5 in float32).
+    - `max_steps`: step limit of each solve.
+
+    **Returns:** a `CalibrationResult`.
+    """
+    if loss not in _LOSSES:
+        raise ValueError(f"loss: expected one of {_LOSSES}, got {loss!r}")
+    if not loss_scale > 0:
+        raise ValueError(f"loss_scale: expected a positive number of pixels, got {loss_scale}")
+    if reweighting_rounds < 1:
+        raise ValueError(f"reweighting_rounds: expected >= 1, got {reweighting_rounds}")
+    X, x = check_correspondences(X, x, minimum=6)
+    P0 = as_float_array(P0, "P0", (3, 4)).astype(X.dtype)
+    if P0.shape != (3, 4):
+        raise ValueError(f"P0: expected shape (3, 4), got {P0.shape}")
+    if inlier_threshold is None:
+        inlier_threshold = float("inf") if loss == "l2" else 3.0 * loss_scale
+    double = X.dtype == jnp.float64
+    tol = 1e-10 if double else 1e-5
+    rounds = 1 if loss == "l2" else int(reweighting_rounds)
+    return _refine(
+        P0,
+        X,
+        x,
+        loss,
+        loss_scale,
+        inlier_threshold,
+        max_rms,
+        rounds,
+        tol if rtol is None else rtol,
+        tol if atol is None else atol,
+        max_steps,
+    )
