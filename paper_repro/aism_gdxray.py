@@ -1,0 +1,302 @@
+"""AISM single-view detection on GDXray: handguns (revolver and pistols) and razor blades.
+
+Protocols (every score is on data the scored model did not see):
+
+- Revolver: GDXray B0049 and B0079 are one revolver in many poses. Even-numbered crops
+  train the handgun model; odd-numbered crops are composited into the bag images of the
+  pistol scenes (X-ray compositing: the bag's transmission times the crop's, the crop's
+  flat background being transmission 1) at random places and sizes, giving scenes with a
+  known revolver box. The bag's own pistol is "don't care" there: detections overlapping
+  its box are dropped before scoring.
+- Pistols: the scenes B0009, B0011, B0014, B0016, B0017 (one image each, ground truth of
+  that image). Leave one scene out: the handgun model is trained on the revolver training
+  crops plus the pistol crops of the four other scenes (with rotated copies), with the
+  backgrounds of those four scenes as negatives, and scored on the fifth.
+- Razor blades: B0051 and B0081 crops, even-numbered train, odd-numbered composited into
+  the bags (the bag's pistol counts as background: firing there is a false alarm).
+- B0044_0001 (the revolver in a bad pose, 2688 x 2208, no ground truth here) and B0042
+  (a pistol, no ground truth) are only shown, in the git-ignored results/gdxray/.
+
+Writes `paper_repro/results/aism_gdxray.md`, `.csv` and `.json` (numbers only; figures of
+GDXray images go to `paper_repro/results/gdxray/`, never into the repository).
+
+Run: `python paper_repro/aism_gdxray.py [--small] [--gdxray ROOT]`.
+GDXray: Mery et al. (2015), J Nondestruct Eval 34(4):42; research and education use only.
+"""
+
+import argparse
+import dataclasses
+import json
+import pathlib
+import sys
+import time
+
+import cv2
+import numpy as np
+
+from xrayjax.data import GDXray
+from xrayjax.detection import DetectConfig, Detections, TrainConfig, detect, train_aism
+from xrayjax.detection._segment import background_level, segment_object
+from xrayjax.evaluation import evaluate, format_table, iou_matrix
+
+THETAS = (0.3, 0.4, 0.5)
+PISTOL_SCENES = {"B0009": 1, "B0011": 1, "B0014": 1, "B0016": 1, "B0017": 3}
+RESULTS = pathlib.Path(__file__).resolve().parent / "results"
+
+
+def composite(bag: np.ndarray, crop: np.ndarray, size: float, rng: np.random.Generator):
+    """Paste `crop` (object on flat background) into `bag` so that its object's longer side
+    is `size` pixels, multiplying transmissions; returns (image, object box)."""
+    mask = segment_object(crop)
+    ys, xs = np.nonzero(mask)
+    obj = max(xs.max() - xs.min() + 1, ys.max() - ys.min() + 1)
+    f = size / obj
+    c = cv2.resize(crop, None, fx=f, fy=f, interpolation=cv2.INTER_AREA)
+    m = (
+        cv2.resize(mask.astype(np.uint8), (c.shape[1], c.shape[0]), interpolation=cv2.INTER_NEAREST)
+        > 0
+    )
+    t = np.clip(c.astype(np.float64) / max(background_level(c), 1.0), 0, 1)
+    # Outside the segmented object (and a margin) the crop is background: transmission 1.
+    near = cv2.dilate(m.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+    t = np.where(near, t, 1.0)
+    h, w = bag.shape
+    ch, cw = t.shape
+    if ch >= h or cw >= w:
+        raise ValueError("crop larger than bag")
+    y0 = int(rng.integers(0, h - ch))
+    x0 = int(rng.integers(0, w - cw))
+    out = bag.astype(np.float64)
+    out[y0 : y0 + ch, x0 : x0 + cw] *= t
+    ys, xs = np.nonzero(m)
+    box = np.array([x0 + xs.min(), y0 + ys.min(), x0 + xs.max() + 1.0, y0 + ys.max() + 1.0])
+    return np.round(out).astype(np.uint8), box
+
+
+def drop_dont_care(dets: Detections, ignore: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Detections that do not overlap any `ignore` box (IoU > 0.1)."""
+    if ignore.shape[0] == 0 or dets.boxes.shape[0] == 0:
+        return dets.boxes, dets.scores
+    keep = np.asarray(iou_matrix(dets.boxes, ignore)).max(axis=1) <= 0.1
+    return dets.boxes[keep], dets.scores[keep]
+
+
+def rotated_copies(image: np.ndarray, angles) -> list[np.ndarray]:
+    """`image` rotated by each angle (degrees) on a canvas that holds it, edge-replicated."""
+    out = []
+    h, w = image.shape
+    for a in angles:
+        r = cv2.getRotationMatrix2D((w / 2, h / 2), float(a), 1.0)
+        cos, sin = abs(r[0, 0]), abs(r[0, 1])
+        nw, nh = int(np.ceil(h * sin + w * cos)), int(np.ceil(h * cos + w * sin))
+        r[0, 2] += nw / 2 - w / 2
+        r[1, 2] += nh / 2 - h / 2
+        out.append(cv2.warpAffine(image, r, (nw, nh), borderMode=cv2.BORDER_REPLICATE))
+    return out
+
+
+def sweep(dets, gts, thresholds):
+    """F1 at a_o > 0.5 (and Pr, Re) for every score threshold."""
+    rows = []
+    for t in thresholds:
+        kept = [(b[s >= t], s[s >= t]) for b, s in dets]
+        table = evaluate(kept, gts, THETAS)
+        rows.append({"threshold": t, **{k: v for k, v in table.as_dict().items() if k != "thetas"}})
+    return rows
+
+
+def draw(path: pathlib.Path, image: np.ndarray, boxes, scores, gt=()):
+    fig = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+    th = max(2, round(max(image.shape) / 400))
+    for b in gt:
+        cv2.rectangle(fig, (int(b[0]), int(b[1])), (int(b[2]), int(b[3])), (0, 200, 0), th)
+    for b, s in zip(boxes, scores, strict=True):
+        cv2.rectangle(fig, (int(b[0]), int(b[1])), (int(b[2]), int(b[3])), (0, 0, 255), th)
+        cv2.putText(
+            fig,
+            f"{s:.1f}",
+            (int(b[0]) + 3, int(b[1]) + 14 * th),
+            0,
+            0.45 * th,
+            (0, 0, 255),
+            th // 2,
+        )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), fig)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument(
+        "--small", action="store_true", help="fewer crops and test scenes (quick run)"
+    )
+    parser.add_argument("--gdxray", default=None, help="GDXray root (default: $XRAYJAX_GDXRAY)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    try:
+        data = GDXray(args.gdxray)
+        data.series_path("B0049")
+    except (FileNotFoundError, ValueError) as err:
+        print(f"GDXray not available ({err}); this script needs GDXray.", file=sys.stderr)
+        return 1
+    t_start = time.time()
+    rng = np.random.default_rng(args.seed)
+    every = 8 if args.small else 2
+    n_composites = 10 if args.small else 40
+    figures = RESULTS / "gdxray"
+
+    def crops_of(series, parity):
+        nums = [k for k in data.image_numbers(series) if k % 2 == parity]
+        return [data.load_image(series, k) for k in nums[::every]]
+
+    revolver_train = crops_of("B0049", 0) + crops_of("B0079", 0)
+    revolver_test = crops_of("B0049", 1) + crops_of("B0079", 1)
+    razor_train = crops_of("B0051", 0) + crops_of("B0081", 0)
+    razor_test = crops_of("B0051", 1) + crops_of("B0081", 1)
+
+    scenes = {}
+    for s, k in PISTOL_SCENES.items():
+        if k in data.image_numbers(s):
+            scenes[s] = (data.load_image(s, k), data.ground_truth(s)[k])
+    train_cfg = TrainConfig(rotations=(0.0, 90.0, 180.0, 270.0), flip=True)
+    det_cfg = DetectConfig()
+    report: dict = {
+        "detect_config": dataclasses.asdict(det_cfg),
+        "train_config": train_cfg.to_json(),
+    }
+    tables, sweeps = {}, {}
+    thresholds = [0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0]
+
+    def background_of(image, boxes):
+        mask = np.ones(image.shape, bool)
+        for x1, y1, x2, y2 in np.round(boxes).astype(int):
+            mask[max(y1, 0) : y2 + 1, max(x1, 0) : x2 + 1] = False
+        return image, mask
+
+    def pistol_crops(names):
+        out = []
+        for s in names:
+            image, boxes = scenes[s]
+            for x1, y1, x2, y2 in np.round(boxes).astype(int):
+                out.extend(rotated_copies(image[max(y1, 0) : y2 + 1, max(x1, 0) : x2 + 1], (0, 45)))
+        return out
+
+    # Revolver: one handgun model (revolver crops + all pistol crops; backgrounds negative).
+    t0 = time.time()
+    revolver_model = train_aism(
+        revolver_train + pistol_crops(scenes),
+        train_cfg,
+        negatives=[background_of(*scenes[s]) for s in scenes],
+    )
+    report["revolver_train_s"] = time.time() - t0
+    dets, gts = [], []
+    bags = list(scenes)
+    for i in range(n_composites):
+        bag_name = bags[i % len(bags)]
+        bag, pistol = scenes[bag_name]
+        crop = revolver_test[int(rng.integers(len(revolver_test)))]
+        image, box = composite(bag, crop, float(rng.uniform(150, 230)), rng)
+        d = detect(revolver_model, image, dataclasses.replace(det_cfg, threshold=0.0))
+        dets.append(drop_dont_care(d, pistol))
+        gts.append(box[None, :])
+        if i < 6:
+            b, s = dets[-1]
+            keep = s >= det_cfg.threshold
+            draw(figures / f"revolver_composite_{i}.png", image, b[keep], s[keep], gts[-1])
+    tables["revolver (held-out crops in bags)"] = evaluate(
+        [(b[s >= det_cfg.threshold], s[s >= det_cfg.threshold]) for b, s in dets], gts, THETAS
+    )
+    sweeps["revolver"] = sweep(dets, gts, thresholds)
+
+    # B0044 (bad pose, full size) and B0042 shown.
+    for s, k in (("B0044", 1), ("B0042", 1)):
+        if k in data.image_numbers(s):
+            image = data.load_image(s, k)
+            t0 = time.time()
+            d = detect(revolver_model, image, det_cfg)
+            report[f"{s}_detect_s"] = time.time() - t0
+            report[f"{s}_detections"] = {
+                "boxes": d.boxes.round(1).tolist(),
+                "scores": d.scores.round(3).tolist(),
+            }
+            draw(figures / f"{s}_{k:04d}.png", image, d.boxes, d.scores)
+
+    # Pistols, leave one scene out.
+    dets, gts = [], []
+    names = list(scenes)
+    n_loo = len(names) if not args.small else min(2, len(names))
+    for held in names[:n_loo]:
+        others = [s for s in names if s != held]
+        model = train_aism(
+            revolver_train + pistol_crops(others),
+            train_cfg,
+            negatives=[background_of(*scenes[s]) for s in others],
+        )
+        image, boxes = scenes[held]
+        d = detect(model, image, dataclasses.replace(det_cfg, threshold=0.0))
+        dets.append((d.boxes, d.scores))
+        gts.append(boxes)
+        keep = d.scores >= det_cfg.threshold
+        draw(figures / f"pistol_{held}.png", image, d.boxes[keep], d.scores[keep], boxes)
+    tables["pistols (leave one scene out)"] = evaluate(
+        [(b[s >= det_cfg.threshold], s[s >= det_cfg.threshold]) for b, s in dets], gts, THETAS
+    )
+    sweeps["pistols"] = sweep(dets, gts, thresholds)
+
+    # Razor blades.
+    razor_cfg = dataclasses.replace(train_cfg, object_size=80.0)
+    razor_model = train_aism(
+        razor_train, razor_cfg, negatives=[background_of(*scenes[s]) for s in scenes]
+    )
+    dets, gts = [], []
+    for i in range(n_composites):
+        bag, _ = scenes[bags[i % len(bags)]]
+        crop = razor_test[int(rng.integers(len(razor_test)))]
+        image, box = composite(bag, crop, float(rng.uniform(60, 100)), rng)
+        d = detect(razor_model, image, dataclasses.replace(det_cfg, threshold=0.0))
+        dets.append((d.boxes, d.scores))
+        gts.append(box[None, :])
+        if i < 4:
+            keep = d.scores >= det_cfg.threshold
+            draw(
+                figures / f"razor_composite_{i}.png", image, d.boxes[keep], d.scores[keep], gts[-1]
+            )
+    tables["razor blades (held-out crops in bags)"] = evaluate(
+        [(b[s >= det_cfg.threshold], s[s >= det_cfg.threshold]) for b, s in dets], gts, THETAS
+    )
+    sweeps["razor"] = sweep(dets, gts, thresholds)
+
+    report["tables"] = {k: v.as_dict() for k, v in tables.items()}
+    report["threshold_sweeps"] = sweeps
+    report["small"] = bool(args.small)
+    report["runtime_s"] = time.time() - t_start
+    suffix = "_small" if args.small else ""
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / f"aism_gdxray{suffix}.csv").write_text(
+        format_table(tables, fmt="csv", percent=False)
+    )
+    (RESULTS / f"aism_gdxray{suffix}.json").write_text(json.dumps(report, indent=1))
+    lines = [
+        "# AISM single-view detection on GDXray (Pr / Re / F1 in %, eq. 8)",
+        "",
+        f"Score threshold {det_cfg.threshold} (the `DetectConfig` default, not tuned on these images); "
+        f"{'--small run; ' if args.small else ''}runtime {report['runtime_s']:.0f} s.",
+        "",
+        format_table(tables),
+        "F1 at a_o > 0.5 against the score threshold (the threshold is not tuned on test data "
+        "above; this shows how calibrated it is):",
+        "",
+        "| threshold | " + " | ".join(sweeps) + " |",
+        "|---|" + "---|" * len(sweeps),
+    ]
+    for j, t in enumerate(thresholds):
+        lines.append(
+            f"| {t:g} | " + " | ".join(f"{100 * sweeps[k][j]['f1'][2]:.1f}" for k in sweeps) + " |"
+        )
+    (RESULTS / f"aism_gdxray{suffix}.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

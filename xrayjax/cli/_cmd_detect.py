@@ -1,0 +1,73 @@
+"""`xrayjax detect`: run a trained AISM detector on one image."""
+
+import argparse
+
+NAME = "detect"
+HELP = "detect the trained object in an image; prints {'boxes': ..., 'scores': ...} as JSON"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "image", metavar="IMAGE", help="X-ray image (PNG, JPEG, TIFF; gray, RGB or 16-bit)"
+    )
+    parser.add_argument("--model", required=True, help="model file written by `xrayjax train`")
+    parser.add_argument("--out", default=None, help="figure with the boxes and scores drawn (PNG)")
+    parser.add_argument("--threshold", type=float, default=None, help="score threshold")
+    parser.add_argument(
+        "--max-side", type=int, default=None, help="working image size (longer side)"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    import dataclasses
+    import json
+    import pathlib
+
+    import cv2
+    import numpy as np
+
+    from xrayjax.detection import DetectConfig, detect, load, to_gray8
+
+    path = pathlib.Path(args.image)
+    if not path.is_file():
+        raise FileNotFoundError(f"IMAGE {str(path)!r} does not exist")
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise ValueError(f"IMAGE {str(path)!r} could not be read as an image")
+    if image.ndim == 3:
+        image = cv2.cvtColor(
+            image, cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB
+        )
+    model = load(args.model)
+    config = DetectConfig()
+    changes = {}
+    if args.threshold is not None:
+        changes["threshold"] = args.threshold
+    if args.max_side is not None:
+        changes["max_side"] = args.max_side
+    config = dataclasses.replace(config, **changes)
+    dets = detect(model, image, config)
+    result = {
+        "boxes": [[round(float(v), 1) for v in b] for b in dets.boxes],
+        "scores": [round(float(s), 4) for s in dets.scores],
+    }
+    print(json.dumps(result))
+    if args.out:
+        figure = cv2.cvtColor(to_gray8(image), cv2.COLOR_GRAY2BGR)
+        thick = max(2, round(max(figure.shape) / 400))
+        for b, s in zip(dets.boxes, dets.scores, strict=True):
+            x1, y1, x2, y2 = (int(round(v)) for v in b)
+            cv2.rectangle(figure, (x1, y1), (x2, y2), (0, 0, 255), thick)
+            cv2.putText(
+                figure,
+                f"{s:.2f}",
+                (x1 + 3, max(y1 - 5, 12)),
+                cv2.FONT_HERSHEY_SIMPLEX,
+                0.4 * thick,
+                (0, 0, 255),
+                max(1, thick // 2),
+            )
+        if not cv2.imwrite(str(args.out), figure):
+            raise ValueError(f"--out {args.out!r}: could not write the figure")
+        del np
+    return 0
