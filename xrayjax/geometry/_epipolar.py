@@ -8,6 +8,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from ._checks import check_finite, check_rank_projection
+from ._points import safe_norm
 
 
 def _as_homogeneous(x: Array, name: str) -> Array:
@@ -28,7 +29,7 @@ def _image_normalisation(P: Array) -> Array:
     m3 = P[2, :3]
     m3n2 = jnp.sum(m3**2)
     x0 = P[:2, :3] @ m3 / m3n2
-    focal = jnp.sqrt(jnp.sum((P[:2, :3] - x0[:, None] * m3) ** 2) / (2 * m3n2))
+    focal = jnp.sqrt(jnp.sum((P[:2, :3] - x0[:, None] * m3[None, :]) ** 2) / (2 * m3n2))
     zero, one = jnp.zeros_like(focal), jnp.ones_like(focal)
     return jnp.stack(
         [
@@ -102,12 +103,24 @@ def fundamental_from_projections(
 
 
 def _null_vector_rank2(M: Float[Array, "3 3"]) -> Float[Array, "3"]:
-    """A vector orthogonal to the columns of a rank-2 matrix: the largest cross product."""
-    crosses = jnp.stack(
-        [jnp.cross(M[:, 0], M[:, 1]), jnp.cross(M[:, 1], M[:, 2]), jnp.cross(M[:, 2], M[:, 0])]
-    )
+    """A vector orthogonal to the columns of a rank-2 matrix (`v^T M = 0`): the largest of
+    the three cross products of its columns.
+    """
+    return _null_vector_and_sine(M)[0]
+
+
+def _null_vector_and_sine(M: Float[Array, "3 3"]) -> tuple[Float[Array, "3"], Float[Array, ""]]:
+    """`_null_vector_rank2` and the sine of the angle between the two columns it came from
+    (about 0 when M has rank 1 and the null vector is undefined).
+    """
+    pairs = ((0, 1), (1, 2), (2, 0))
+    crosses = jnp.stack([jnp.cross(M[:, a], M[:, b]) for a, b in pairs])
+    norms = jnp.linalg.norm(M, axis=0)
+    scales = jnp.stack([norms[a] * norms[b] for a, b in pairs])
     best = jnp.argmax(jnp.sum(crosses**2, axis=-1))
-    return crosses[best]
+    scale = scales[best]
+    sine = jnp.linalg.norm(crosses[best]) / jnp.where(scale > 0, scale, 1.0)
+    return crosses[best], sine
 
 
 def epipole(F: Float[ArrayLike, "3 3"]) -> Float[Array, "3"]:
@@ -127,43 +140,41 @@ def epipolar_line(F: Float[ArrayLike, "3 3"], x_i: Float[ArrayLike, " d"]) -> Fl
     At the epipole `F x_i = 0` and every line through the epipole of view j is epipolar:
     the zero vector is returned.
     """
-    F = jnp.asarray(F)
-    x = _as_homogeneous(jnp.asarray(x_i), "x_i")
-    line = F @ x
+    line, degenerate = _line_data(jnp.asarray(F), jnp.asarray(x_i))
     n2 = line[0] ** 2 + line[1] ** 2
-    ok = n2 > 0
+    ok = (n2 > 0) & ~degenerate
     return jnp.where(ok, line / jnp.sqrt(jnp.where(ok, n2, 1.0)), jnp.zeros_like(line))
 
 
 def _line_data(F: Array, x_i: Array) -> tuple[Array, Array]:
-    """The epipolar line of x_i (unscaled) and whether it is degenerate (x_i at the epipole)."""
+    """The epipolar line of x_i (unscaled) and whether it is degenerate (x_i at the epipole,
+    where the whole vector `F x_i` vanishes; `eps^(2/3)` relative to `|F| |x_i|`).
+    """
     x = _as_homogeneous(x_i, "x_i")
     line = F @ x
-    tol = 64 * jnp.finfo(line.dtype).eps * jnp.linalg.norm(F) * jnp.linalg.norm(x)
-    degenerate = jnp.sqrt(line[0] ** 2 + line[1] ** 2) <= tol
-    return line, degenerate
+    tol = jnp.finfo(line.dtype).eps ** (2 / 3) * jnp.linalg.norm(F) * jnp.linalg.norm(x)
+    return line, jnp.linalg.norm(line) <= tol
 
 
 def _point_line_distance(line: Array, degenerate: Array, e_j: Array, x_j: Array) -> Array:
     x = _as_homogeneous(x_j, "x_j")
-    n = jnp.sqrt(jnp.where(degenerate, 1.0, line[0] ** 2 + line[1] ** 2))
+    n2 = line[0] ** 2 + line[1] ** 2
     w = x[2]
     at_infinity = w == 0
     w_safe = jnp.where(at_infinity, 1.0, w)
-    d_line = jnp.abs(line @ x) / (jnp.abs(w_safe) * n)
+    ok = n2 > 0
+    d_line = jnp.where(
+        ok, jnp.abs(line @ x) / (jnp.abs(w_safe) * jnp.sqrt(jnp.where(ok, n2, 1.0))), jnp.inf
+    )
     # x_i on the epipole: its ray is the baseline, whose image in view j is the epipole e_j.
     e_w = jnp.where(e_j[2] == 0, 1.0, e_j[2])
-    diff = x[:2] / w_safe - e_j[:2] / e_w
-    diff_n2 = jnp.sum(diff**2)
-    d_epipole = jnp.where(
-        e_j[2] == 0, jnp.inf, jnp.sqrt(jnp.where(diff_n2 > 0, diff_n2, 1.0)) * (diff_n2 > 0)
-    )
+    d_epipole = jnp.where(e_j[2] == 0, jnp.inf, safe_norm(x[:2] / w_safe - e_j[:2] / e_w))
     d = jnp.where(degenerate, d_epipole, d_line)
     return jnp.where(at_infinity, jnp.inf, d)
 
 
 def epipolar_distance(
-    F: Float[ArrayLike, "3 3"], x_i: Float[ArrayLike, " d"], x_j: Float[ArrayLike, " d"]
+    F: Float[ArrayLike, "3 3"], x_i: Float[ArrayLike, " di"], x_j: Float[ArrayLike, " dj"]
 ) -> Float[Array, ""]:
     """The paper's eq. 5: the distance in pixels from `x_j` to the epipolar line of `x_i`,
     `|x_j^T F x_i| / sqrt(l_1^2 + l_2^2)` with `l = F x_i`.
@@ -181,24 +192,24 @@ def epipolar_distance(
     """
     F = jnp.asarray(F)
     line, degenerate = _line_data(F, jnp.asarray(x_i))
-    return _point_line_distance(line, degenerate, _null_vector_rank2(F.T), jnp.asarray(x_j))
+    return _point_line_distance(line, degenerate, _null_vector_rank2(F), jnp.asarray(x_j))
 
 
 def epipolar_distance_matrix(
-    F: Float[ArrayLike, "3 3"], xs_i: Float[ArrayLike, "n d"], xs_j: Float[ArrayLike, "m d"]
+    F: Float[ArrayLike, "3 3"], xs_i: Float[ArrayLike, "n di"], xs_j: Float[ArrayLike, "m dj"]
 ) -> Float[Array, "n m"]:
     """`epipolar_distance` (eq. 5) for all pairs: `D[a, b]` is the distance from `xs_j[b]` to
     the epipolar line of `xs_i[a]`.
     """
     F = check_finite(jnp.asarray(F), "F")
     lines, degenerate = jax.vmap(_line_data, in_axes=(None, 0))(F, jnp.asarray(xs_i))
-    e_j = _null_vector_rank2(F.T)
+    e_j = _null_vector_rank2(F)  # e_j^T F = 0
     per_line = jax.vmap(_point_line_distance, in_axes=(None, None, None, 0))
     return jax.vmap(per_line, in_axes=(0, 0, None, None))(lines, degenerate, e_j, jnp.asarray(xs_j))
 
 
 def symmetric_epipolar_distance(
-    F: Float[ArrayLike, "3 3"], x_i: Float[ArrayLike, " d"], x_j: Float[ArrayLike, " d"]
+    F: Float[ArrayLike, "3 3"], x_i: Float[ArrayLike, " di"], x_j: Float[ArrayLike, " dj"]
 ) -> Float[Array, ""]:
     """Root mean square of the two epipolar distances, `sqrt((d(x_j, F x_i)^2 +
     d(x_i, F^T x_j)^2) / 2)`, in pixels (cf. H&Z eq. 11.10).

@@ -39,3 +39,15 @@ def project(
     P = jnp.asarray(P)
     X = jnp.asarray(X)
     return dehomogenize(jnp.einsum("ij,...j->...i", P, homogeneous(X)))
+
+
+def safe_norm(v: Float[ArrayLike, "*batch n"]) -> Float[Array, "*batch"]:
+    """Euclidean norm over the last axis with a finite gradient at 0 (the double-`where`
+    trick) and `inf` for non-finite input.
+    """
+    v = jnp.asarray(v)
+    n2 = jnp.sum(v**2, axis=-1)
+    finite = jnp.isfinite(n2)
+    positive = finite & (n2 > 0)
+    norm = jnp.sqrt(jnp.where(positive, n2, 1.0))
+    return jnp.where(positive, norm, jnp.where(finite, 0.0, jnp.inf))

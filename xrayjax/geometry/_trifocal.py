@@ -8,7 +8,8 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
 from ._checks import check_finite, check_rank_projection
-from ._epipolar import _as_homogeneous, _normalised_cameras, _null_vector_rank2, _remove_row
+from ._epipolar import _as_homogeneous, _normalised_cameras, _null_vector_and_sine, _remove_row
+from ._points import safe_norm
 
 
 def trifocal_from_projections(
@@ -49,7 +50,7 @@ def trifocal_from_projections(
 
 
 def transfer_point(
-    T: Float[ArrayLike, "3 3 3"], x_i: Float[ArrayLike, " d"], x_j: Float[ArrayLike, " d"]
+    T: Float[ArrayLike, "3 3 3"], x_i: Float[ArrayLike, " di"], x_j: Float[ArrayLike, " dj"]
 ) -> Float[Array, "2"]:
     """Transfer a correspondence `(x_i, x_j)` to view k with the trifocal tensor.
 
@@ -68,14 +69,16 @@ def transfer_point(
     xi = _as_homogeneous(jnp.asarray(x_i), "x_i")
     xj = _as_homogeneous(jnp.asarray(x_j), "x_j")
     M = jnp.einsum("a,aqr->qr", xi, T)
-    l_e = _null_vector_rank2(M)  # epipolar line of x_i in view j: l_e^T M = 0
+    l_e, sine = _null_vector_and_sine(M)  # epipolar line of x_i in view j: l_e^T M = 0
+    # At the epipole M drops to rank 1 and the epipolar line is undefined.
+    undefined = sine <= 1e3 * jnp.finfo(M.dtype).eps
     # Line through x_j perpendicular to l_e = (a, b, c): normal (b, -a).
     a, b = l_e[0], l_e[1]
     l_perp = jnp.stack([b * xj[2], -a * xj[2], -(b * xj[0] - a * xj[1])])
     xk = l_perp @ M
     w = xk[2]
     scale = jnp.max(jnp.abs(xk))
-    bad = (jnp.abs(w) <= 64 * jnp.finfo(xk.dtype).eps * scale) | (scale == 0)
+    bad = (jnp.abs(w) <= 64 * jnp.finfo(xk.dtype).eps * scale) | (scale == 0) | undefined
     w_safe = jnp.where(bad, 1.0, w)
     return jnp.where(bad, jnp.inf, xk[:2] / w_safe)
 
@@ -89,12 +92,7 @@ def trifocal_distance(
     """The paper's eq. 6: the distance in pixels between `x_k` and the point transferred from
     `(x_i, x_j)` by the trifocal tensor. `inf` where the transfer is undefined.
     """
-    x_hat = transfer_point(T, x_i, x_j)
-    diff = jnp.asarray(x_k) - x_hat
-    n2 = jnp.sum(diff**2)
-    finite = jnp.isfinite(n2)
-    n2_safe = jnp.where(finite & (n2 > 0), n2, 1.0)
-    return jnp.where(finite, jnp.sqrt(n2_safe) * (n2 > 0), jnp.inf)
+    return safe_norm(jnp.asarray(x_k) - transfer_point(T, x_i, x_j))
 
 
 def trifocal_distance_tensor(
@@ -109,13 +107,5 @@ def trifocal_distance_tensor(
     T = check_finite(jnp.asarray(T), "T")
     transfer = jax.vmap(jax.vmap(transfer_point, in_axes=(None, None, 0)), in_axes=(None, 0, None))
     x_hat = transfer(T, jnp.asarray(xs_i), jnp.asarray(xs_j))  # (n, m, 2)
-
-    def distance(p: Array, q: Array) -> Array:
-        diff = q - p
-        n2 = jnp.sum(diff**2)
-        finite = jnp.isfinite(n2)
-        n2_safe = jnp.where(finite & (n2 > 0), n2, 1.0)
-        return jnp.where(finite, jnp.sqrt(n2_safe) * (n2 > 0), jnp.inf)
-
-    per_k = jax.vmap(distance, in_axes=(None, 0))
-    return jax.vmap(jax.vmap(per_k, in_axes=(0, None)), in_axes=(0, None))(x_hat, jnp.asarray(xs_k))
+    diff = x_hat[:, :, None, :] - jnp.asarray(xs_k)[None, None, :, :]
+    return safe_norm(diff)
