@@ -44,9 +44,11 @@ PISTOL_SCENES = {"B0009": 1, "B0011": 1, "B0014": 1, "B0016": 1, "B0017": 3}
 RESULTS = pathlib.Path(__file__).resolve().parent / "results"
 
 
-def composite(bag: np.ndarray, crop: np.ndarray, size: float, rng: np.random.Generator):
+def composite(bag: np.ndarray, crop: np.ndarray, size: float, rng: np.random.Generator, avoid=None):
     """Paste `crop` (object on flat background) into `bag` so that its object's longer side
-    is `size` pixels, multiplying transmissions; returns (image, object box)."""
+    is `size` pixels, multiplying transmissions; returns (image, object box). The place is
+    drawn at random among those (up to 200 tries) where the bag is not opaque (median gray
+    above 90, so that the object stays visible) and that do not touch the `avoid` boxes."""
     mask = segment_object(crop)
     ys, xs = np.nonzero(mask)
     obj = max(xs.max() - xs.min() + 1, ys.max() - ys.min() + 1)
@@ -64,8 +66,14 @@ def composite(bag: np.ndarray, crop: np.ndarray, size: float, rng: np.random.Gen
     ch, cw = t.shape
     if ch >= h or cw >= w:
         raise ValueError("crop larger than bag")
-    y0 = int(rng.integers(0, h - ch))
-    x0 = int(rng.integers(0, w - cw))
+    avoid = np.zeros((0, 4)) if avoid is None else np.asarray(avoid, float).reshape(-1, 4)
+    for _ in range(200):
+        y0 = int(rng.integers(0, h - ch))
+        x0 = int(rng.integers(0, w - cw))
+        region = np.array([[x0, y0, x0 + cw, y0 + ch]], float)
+        clear = avoid.shape[0] == 0 or float(np.asarray(iou_matrix(region, avoid)).max()) == 0.0
+        if clear and np.median(bag[y0 : y0 + ch, x0 : x0 + cw][m]) > 90:
+            break
     out = bag.astype(np.float64)
     out[y0 : y0 + ch, x0 : x0 + cw] *= t
     ys, xs = np.nonzero(m)
@@ -131,7 +139,9 @@ def main(argv=None) -> int:
         "--small", action="store_true", help="fewer crops and test scenes (quick run)"
     )
     parser.add_argument("--gdxray", default=None, help="GDXray root (default: $XRAYJAX_GDXRAY)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--seed", type=int, default=1, help="seed of the composites' places and sizes"
+    )
     args = parser.parse_args(argv)
     try:
         data = GDXray(args.gdxray)
@@ -150,9 +160,10 @@ def main(argv=None) -> int:
         return [data.load_image(series, k) for k in nums[::every]]
 
     revolver_train = crops_of("B0049", 0) + crops_of("B0079", 0)
-    revolver_test = crops_of("B0049", 1) + crops_of("B0079", 1)
+    # B0079's crops carry their bag clutter: only B0049's (flat background) are composited.
+    revolver_test = crops_of("B0049", 1)
     razor_train = crops_of("B0051", 0) + crops_of("B0081", 0)
-    razor_test = crops_of("B0051", 1) + crops_of("B0081", 1)
+    razor_test = crops_of("B0051", 1)
 
     scenes = {}
     for s, k in PISTOL_SCENES.items():
@@ -195,7 +206,7 @@ def main(argv=None) -> int:
         bag_name = bags[i % len(bags)]
         bag, pistol = scenes[bag_name]
         crop = revolver_test[int(rng.integers(len(revolver_test)))]
-        image, box = composite(bag, crop, float(rng.uniform(150, 230)), rng)
+        image, box = composite(bag, crop, float(rng.uniform(150, 230)), rng, pistol)
         d = detect(revolver_model, image, dataclasses.replace(det_cfg, threshold=0.0))
         dets.append(drop_dont_care(d, pistol))
         gts.append(box[None, :])
@@ -250,9 +261,9 @@ def main(argv=None) -> int:
     )
     dets, gts = [], []
     for i in range(n_composites):
-        bag, _ = scenes[bags[i % len(bags)]]
+        bag, pistol = scenes[bags[i % len(bags)]]
         crop = razor_test[int(rng.integers(len(razor_test)))]
-        image, box = composite(bag, crop, float(rng.uniform(60, 100)), rng)
+        image, box = composite(bag, crop, float(rng.uniform(60, 100)), rng, pistol)
         d = detect(razor_model, image, dataclasses.replace(det_cfg, threshold=0.0))
         dets.append((d.boxes, d.scores))
         gts.append(box[None, :])
@@ -279,7 +290,8 @@ def main(argv=None) -> int:
     lines = [
         "# AISM single-view detection on GDXray (Pr / Re / F1 in %, eq. 8)",
         "",
-        f"Score threshold {det_cfg.threshold} (the `DetectConfig` default, not tuned on these images); "
+        f"Score threshold {det_cfg.threshold} (the `DetectConfig` default, chosen on a development run "
+        f"of revolver composites with another seed); "
         f"{'--small run; ' if args.small else ''}runtime {report['runtime_s']:.0f} s.",
         "",
         format_table(tables),

@@ -27,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rotations", type=float, nargs="*", default=[0.0, 90.0, 180.0, 270.0])
     parser.add_argument("--flip", action=argparse.BooleanOptionalAction, default=True)
     parser.add_argument("--sift", action="store_true", help="plain SIFT instead of RootSIFT")
-    parser.add_argument("--codebook-size", type=int, default=800)
+    parser.add_argument("--codebook-size", type=int, default=2000)
     parser.add_argument("--every", type=int, default=1, help="use every n-th crop of each folder")
 
 

@@ -43,7 +43,7 @@ class DetectConfig:
     n_seeds: int = 48
     iterations: int = 10
     merge_iou: float = 0.2
-    threshold: float = 2.0
+    threshold: float = 1.0
     max_detections: int = 10
 
 

@@ -51,10 +51,10 @@ class TrainConfig:
     object_size: float | None = 200.0
     rotations: tuple[float, ...] = (0.0,)
     flip: bool = False
-    codebook_size: int = 800
+    codebook_size: int = 2000
     kmeans_sample: int = 30000
     kmeans_iterations: int = 30
-    max_occurrences: int = 48
+    max_occurrences: int = 32
     negative_strength: float = 1.0
     negative_max_side: int | None = 800
     seed: int = 0

@@ -1,0 +1,121 @@
+"""Timing of AISM detection on a full-size 2688 x 2208 view.
+
+Side by side in one run: OpenCV SIFT alone on the full image (the baseline), the whole
+`detect` (which works at its fixed pixel scale), and the voting stage: `cast_votes`
+(vmapped, jitted) against the plain-Python reference `cast_votes_loop` on the same matches.
+Uses GDXray B0044_0001 and a model trained on B0049 crops when `XRAYJAX_GDXRAY` is set;
+otherwise a procedurally drawn scene of the same size and a model of its object.
+
+Run: `python benchmarks/detection.py [--small]`.
+"""
+
+import argparse
+import os
+import pathlib
+import statistics
+import time
+
+import cv2
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from xrayjax.detection import (
+    DetectConfig,
+    TrainConfig,
+    cast_votes,
+    cast_votes_loop,
+    detect,
+    match_codebook,
+    shrink_to,
+    train_aism,
+)
+
+
+def _median_time(fn, repeats):
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def _synthetic(rng):
+    crop = np.full((300, 400), 225, np.uint8)
+    pts = np.array([[40, 150], [200, 40], [370, 90], [330, 260], [120, 240]], np.int32)
+    cv2.fillPoly(crop, [pts], 50)
+    for _ in range(40):
+        x, y = int(rng.integers(60, 340)), int(rng.integers(60, 240))
+        cv2.circle(crop, (x, y), int(rng.integers(4, 16)), int(rng.integers(90, 200)), -1)
+    scene = np.full((2208, 2688), 230, np.uint8)
+    for _ in range(300):
+        x, y = int(rng.integers(0, 2688)), int(rng.integers(0, 2208))
+        cv2.rectangle(
+            scene,
+            (x, y),
+            (x + int(rng.integers(10, 120)), y + int(rng.integers(10, 80))),
+            int(rng.integers(60, 200)),
+            -1,
+        )
+    big = cv2.resize(crop, None, fx=3.0, fy=3.0)
+    scene[900 : 900 + big.shape[0], 1400 : 1400 + big.shape[1]] = big
+    return [crop], scene, "procedural scene (GDXray absent)"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--small", action="store_true", help="fewer training crops and repeats")
+    args = parser.parse_args()
+    repeats = 3 if args.small else 7
+    root = os.environ.get("XRAYJAX_GDXRAY")
+    rng = np.random.default_rng(0)
+    if root and (pathlib.Path(root) / "Baggages" / "B0044" / "B0044_0001.png").is_file():
+        from xrayjax.data import GDXray
+
+        data = GDXray(root)
+        every = 20 if args.small else 4
+        crops = [data.load_image("B0049", k) for k in data.image_numbers("B0049")[::every]]
+        image = data.load_image("B0044", 1)
+        source = f"GDXray B0044_0001, model from {len(crops)} B0049 crops"
+    else:
+        crops, image, source = _synthetic(rng)
+    model = train_aism(crops, TrainConfig(rotations=(0.0, 90.0, 180.0, 270.0), flip=True))
+    config = DetectConfig()
+    print(f"image {image.shape[1]}x{image.shape[0]}, {source}; JAX {jax.default_backend()}")
+
+    sift = cv2.SIFT_create()
+    t_sift = _median_time(lambda: sift.detectAndCompute(image, None), repeats)
+    detect(model, image, config)  # compile
+    t_detect = _median_time(lambda: detect(model, image, config), repeats)
+
+    small, _ = shrink_to(image, config.max_side)
+    feats = model.sift(small)
+    fi, entries, w = match_codebook(model, feats.descriptors, config)
+    args_v = (
+        jnp.asarray(feats.positions[fi], model.occurrence_boxes.dtype),
+        jnp.asarray(feats.scales[fi], model.occurrence_boxes.dtype),
+        jnp.asarray(entries).astype(int),
+        jnp.asarray(w, model.occurrence_boxes.dtype),
+    )
+    jax.block_until_ready(cast_votes(model, *args_v))
+    t_vmap = _median_time(lambda: jax.block_until_ready(cast_votes(model, *args_v)), repeats)
+    np_args = [np.asarray(a) for a in args_v]
+    t_loop = _median_time(lambda: cast_votes_loop(model, *np_args), 1 if args.small else 3)
+
+    print(
+        f"keypoints at the working scale: {feats.n_keypoints}, matches: {fi.shape[0]}, "
+        f"occurrences per word (padded): {model.occurrence_boxes.shape[1]}"
+    )
+    print(f"OpenCV SIFT, full image        median {t_sift * 1e3:9.1f} ms  (baseline)")
+    print(
+        f"detect (whole), fixed scale    median {t_detect * 1e3:9.1f} ms  ratio {t_detect / t_sift:5.2f}x SIFT"
+    )
+    print(f"voting, vmap + jit             median {t_vmap * 1e3:9.2f} ms")
+    print(
+        f"voting, Python loop reference  median {t_loop * 1e3:9.1f} ms  ratio {t_loop / t_vmap:7.1f}x vmap"
+    )
+
+
+if __name__ == "__main__":
+    main()
