@@ -167,7 +167,7 @@ def test_voting_mode_at_known_place_and_scale(trained, scale):
     assert dets.support[0].size > 10
 
 
-def test_trained_model_finds_pasted_crop_and_few_false_alarms():
+def test_trained_model_finds_pasted_crop_above_another_object():
     crops = [textured_object(s) for s in (11, 12)]
     config = TrainConfig(object_size=160.0, rotations=(0.0, 90.0), codebook_size=150)
     model = train_aism([c for c, _ in crops], config)
