@@ -38,6 +38,29 @@ def apply_transform(T: Array, points: Array) -> Array:
     return points @ T[:-1, :-1].T + T[None, :-1, -1]
 
 
+@jax.jit
+def _dlt_core(X: Array, x: Array) -> tuple[Array, Array, Array]:
+    T3 = normalizing_transform(X)
+    T2 = normalizing_transform(x)
+    Xn = apply_transform(T3, X)
+    xn = apply_transform(T2, x)
+    centred = jnp.linalg.svd(Xn - jnp.mean(Xn, axis=0, keepdims=True), compute_uv=False)
+    coplanar = centred[2] <= 1e-6 * centred[0]
+    n = X.shape[0]
+    Xh = jnp.concatenate([Xn, jnp.ones((n, 1), Xn.dtype)], axis=1)
+    zero = jnp.zeros_like(Xh)
+    rows_u = jnp.concatenate([Xh, zero, -xn[:, :1] * Xh], axis=1)
+    rows_v = jnp.concatenate([zero, Xh, -xn[:, 1:] * Xh], axis=1)
+    A = jnp.concatenate([rows_u, rows_v], axis=0)
+    _, s, vt = jnp.linalg.svd(A, full_matrices=False)
+    degenerate = s[10] <= 1e3 * jnp.finfo(A.dtype).eps * s[0]
+    Pn = vt[-1].reshape(3, 4)
+    P = jnp.linalg.solve(T2, Pn @ T3)
+    P = P / jnp.linalg.norm(P)
+    depth = jnp.concatenate([X, jnp.ones((n, 1), X.dtype)], axis=1) @ P[2]
+    return jnp.where(jnp.sum(jnp.sign(depth)) < 0, -P, P), coplanar, degenerate
+
+
 def dlt(X: Float[ArrayLike, "n 3"], x: Float[ArrayLike, "n 2"]) -> Float[Array, "3 4"]:
     """Normalised direct linear transform: the `P` minimising the algebraic error of
     `x_i ~ P [X_i; 1]` (Hartley & Zisserman, algorithm 7.1, with the data normalisation of
@@ -57,30 +80,12 @@ def dlt(X: Float[ArrayLike, "n 3"], x: Float[ArrayLike, "n 2"]) -> Float[Array, 
     shapes, non-finite values, coplanar or otherwise degenerate 3D points.
     """
     X, x = check_correspondences(X, x, minimum=6)
-    T3 = normalizing_transform(X)
-    T2 = normalizing_transform(x)
-    Xn = apply_transform(T3, X)
-    xn = apply_transform(T2, x)
-    centred = jnp.linalg.svd(Xn - jnp.mean(Xn, axis=0, keepdims=True), compute_uv=False)
-    X = fail_if(
-        X,
-        centred[2] <= 1e-6 * centred[0],
+    P, coplanar, degenerate = _dlt_core(X, x)
+    P = fail_if(
+        P,
+        coplanar,
         "X: the 3D points are coplanar (or collinear); the DLT needs non-coplanar points",
     )
-    n = X.shape[0]
-    Xh = jnp.concatenate([Xn, jnp.ones((n, 1), Xn.dtype)], axis=1)
-    zero = jnp.zeros_like(Xh)
-    rows_u = jnp.concatenate([Xh, zero, -xn[:, :1] * Xh], axis=1)
-    rows_v = jnp.concatenate([zero, Xh, -xn[:, 1:] * Xh], axis=1)
-    A = jnp.concatenate([rows_u, rows_v], axis=0)
-    _, s, vt = jnp.linalg.svd(A, full_matrices=False)
-    A = fail_if(
-        A,
-        s[10] <= 1e3 * jnp.finfo(A.dtype).eps * s[0],
-        "X, x: degenerate configuration, the DLT system has more than one solution",
+    return fail_if(
+        P, degenerate, "X, x: degenerate configuration, the DLT system has more than one solution"
     )
-    Pn = vt[-1].reshape(3, 4)
-    P = jnp.linalg.solve(T2, Pn @ T3)
-    P = P / jnp.linalg.norm(P)
-    depth = jnp.concatenate([X, jnp.ones((n, 1), X.dtype)], axis=1) @ P[2]
-    return jnp.where(jnp.sum(jnp.sign(depth)) < 0, -P, P)

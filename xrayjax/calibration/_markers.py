@@ -4,7 +4,7 @@ from typing import Literal
 
 import cv2
 import numpy as np
-from jaxtyping import Float
+from jaxtyping import Float, Real
 from numpy.typing import ArrayLike
 
 Polarity = Literal["dark", "bright"]
@@ -27,7 +27,7 @@ def _as_image(image: ArrayLike) -> np.ndarray:
     return image
 
 
-def noise_sigma(image: Float[ArrayLike, "h w"]) -> float:
+def noise_sigma(image: Real[ArrayLike, "h w"]) -> float:
     """Robust estimate of the standard deviation of white pixel noise: the median absolute
     deviation of horizontal pixel differences, scaled by `1.4826 / sqrt(2)`.
     """
@@ -35,8 +35,36 @@ def noise_sigma(image: Float[ArrayLike, "h w"]) -> float:
     return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
 
 
+def _window_centroid(contrast, labels, k, cols, rows, area, rounds=3):
+    # Contrast-weighted centroid in a circular window around the marker, re-centred a few
+    # times: a window symmetric about the centre truncates the blob symmetrically (no bias).
+    # The window's edge pixels count by their covered fraction; the level of a surrounding
+    # ring is subtracted; pixels of other markers are left out.
+    h, w = contrast.shape
+    radius = np.sqrt(area / np.pi) + 2.0
+    cx, cy = cols.mean(), rows.mean()
+    for _ in range(rounds):
+        r_out = radius + 4.0
+        xa, xb = max(int(np.floor(cx - r_out)), 0), min(int(np.ceil(cx + r_out)) + 1, w)
+        ya, yb = max(int(np.floor(cy - r_out)), 0), min(int(np.ceil(cy + r_out)) + 1, h)
+        yy, xx = np.mgrid[ya:yb, xa:xb]
+        dist = np.hypot(xx - cx, yy - cy)
+        lab = labels[ya:yb, xa:xb]
+        free = (lab == 0) | (lab == k)
+        patch = contrast[ya:yb, xa:xb]
+        ring = free & (dist > radius + 1.0) & (dist <= r_out)
+        level = float(np.median(patch[ring])) if ring.any() else 0.0
+        cover = np.clip(radius + 0.5 - dist, 0.0, 1.0) * free
+        weights = cover * np.maximum(patch - level, 0.0)
+        total = weights.sum()
+        if not total > 0:
+            return None
+        cx, cy = (weights * xx).sum() / total, (weights * yy).sum() / total
+    return [cx, cy]
+
+
 def detect_markers(
-    image: Float[ArrayLike, "h w"],
+    image: Real[ArrayLike, "h w *channels"],
     polarity: Polarity = "dark",
     *,
     min_area: float = 4.0,
@@ -50,22 +78,26 @@ def detect_markers(
     """Sub-pixel centres of round calibration markers: dark balls (`polarity="dark"`) or
     bright holes of a plate (`"bright"`).
 
-    Intensities are first scaled to the image's range (its 0.1 and 99.9 percentiles map to 0
-    and 1), so contrasts are fractions of that range. A morphological opening with a disk
-    larger than the largest marker estimates the background; the contrast map (signal minus
-    background) is segmented at `threshold`, and its connected components are kept when
+    A morphological closing (dark markers) or opening (bright ones) with a disk larger than
+    the largest marker estimates the background B; the contrast is the relative deviation
+    `|I - B| / B` (B floored at 5% of the image's 99.9th percentile), so it does not depend on
+    the display scale: a ball that absorbs 20% of the beam has contrast 0.2 in a linear image.
+    The contrast map (smoothed by a Gaussian of 1 pixel) is segmented at `threshold`; each
+    connected component is split again at half its peak contrast, and these cores are kept
+    when
     their area lies in `[min_area, max_area]` pixels, their peak contrast is at least
     `min_contrast`, their elongation (major over minor axis of the second moments) is at
     most `max_elongation` and (with `exclude_border`) they do not touch the image border.
-    The centre is the contrast-weighted centroid over the component grown by two pixels,
-    after subtracting the contrast level of a surrounding ring.
+    The centre is the contrast-weighted centroid in a circular window (the component's
+    equivalent radius plus two pixels), re-centred three times so that the window is
+    symmetric about the marker, after subtracting the contrast level of a surrounding ring.
 
     **Arguments:**
 
     - `image`: `(H, W)` gray image (any numeric dtype).
     - `polarity`: `"dark"` markers on a brighter background, or `"bright"` ones.
-    - `min_area`, `max_area`: accepted segmented area, pixels.
-    - `min_contrast`: least peak contrast, as a fraction of the intensity range.
+    - `min_area`, `max_area`: accepted area at half the peak contrast, pixels.
+    - `min_contrast`: least peak (relative) contrast.
     - `threshold`: segmentation level of the contrast map; default
       `max(min_contrast / 2, 4 sigma)`, sigma the noise level (`noise_sigma`).
     - `max_elongation`: largest accepted ratio of the principal axes.
@@ -87,66 +119,68 @@ def detect_markers(
         raise ValueError(f"min_contrast: expected > 0, got {min_contrast}")
     if not max_elongation >= 1:
         raise ValueError(f"max_elongation: expected >= 1, got {max_elongation}")
-    image_in = image
+    integer = np.issubdtype(np.asarray(image).dtype, np.integer)
     image = _as_image(image)
-    lo, hi = np.percentile(image, [0.1, 99.9])
-    if hi <= lo:
-        return np.zeros((0, 2)), np.zeros(0)
-    signal = (image - lo) / (hi - lo)
-    if polarity == "dark":
-        signal = 1.0 - signal
+    top = float(np.percentile(image, 99.9))
     if background_size is None:
         background_size = int(np.ceil(1.5 * 2.0 * np.sqrt(max_area / np.pi))) + 3
     background_size = int(background_size) | 1
     disk = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (background_size, background_size))
-    smooth = cv2.GaussianBlur(signal.astype(np.float32), (0, 0), 1.0)
-    background = cv2.morphologyEx(smooth, cv2.MORPH_OPEN, disk, borderType=cv2.BORDER_REFLECT)
-    contrast = signal - background.astype(np.float64)
-    contrast_smooth = smooth.astype(np.float64) - background.astype(np.float64)
+    smooth = cv2.GaussianBlur(image.astype(np.float32), (0, 0), 1.0)
+    # closing removes dark markers narrower than the disk, opening bright ones
+    operation = cv2.MORPH_CLOSE if polarity == "dark" else cv2.MORPH_OPEN
+    background = cv2.morphologyEx(smooth, operation, disk, borderType=cv2.BORDER_REFLECT)
+    background = background.astype(np.float64)
+    scale = np.maximum(background, 0.05 * top) if top > 0 else np.ones_like(background)
+    sign = -1.0 if polarity == "dark" else 1.0
+    contrast = sign * (image - background) / scale
+    contrast_smooth = sign * (smooth.astype(np.float64) - background) / scale
     # 8-bit images of smooth scenes can have a zero difference MAD: floor sigma at the
     # quantisation noise of one grey level (1/sqrt(12) of a step).
-    step = 1.0 / (hi - lo) if np.issubdtype(np.asarray(image_in).dtype, np.integer) else 1e-6
-    sigma = max(noise_sigma(signal), step / np.sqrt(12.0))
+    typical = float(np.median(scale))
+    floor = (1.0 if integer else 1e-6 * max(top, 1e-12)) / np.sqrt(12.0)
+    sigma = max(noise_sigma(image), floor) / typical
     if threshold is None:
         threshold = max(0.5 * min_contrast, 4.0 * sigma)
     mask = (contrast_smooth > threshold).astype(np.uint8)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     h, w = image.shape
-    grow = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
-    ring_kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
-    centres, quality = [], []
+    # Each component is re-segmented at half its peak contrast: the cores are the markers
+    # (a marker touching a faint band or a neighbour through the low threshold comes apart).
+    cores = np.zeros((h, w), dtype=np.int32)
+    peaks = []
     for k in range(1, count):
-        x0, y0, bw, bh, area = stats[k]
-        if not min_area <= area <= max_area:
-            continue
-        if exclude_border and (x0 == 0 or y0 == 0 or x0 + bw == w or y0 + bh == h):
-            continue
-        m = 6
-        xa, ya = max(x0 - m, 0), max(y0 - m, 0)
-        xb, yb = min(x0 + bw + m, w), min(y0 + bh + m, h)
-        component = (labels[ya:yb, xa:xb] == k).astype(np.uint8)
-        patch = contrast[ya:yb, xa:xb]
-        peak = float(contrast_smooth[ya:yb, xa:xb][component > 0].max())
+        x0, y0, bw, bh, _ = stats[k]
+        region = labels[y0 : y0 + bh, x0 : x0 + bw] == k
+        values = contrast_smooth[y0 : y0 + bh, x0 : x0 + bw]
+        peak = float(values[region].max())
         if peak < min_contrast:
             continue
-        rows, cols = np.nonzero(component)
-        cov = np.cov(np.stack([cols, rows]).astype(np.float64)) if area > 1 else np.eye(2)
-        evals = np.linalg.eigvalsh(np.atleast_2d(cov))
-        if evals[0] <= 0 or np.sqrt(evals[-1] / evals[0]) > max_elongation:
+        n_core, core_labels = cv2.connectedComponents(
+            (region & (values > 0.5 * peak)).astype(np.uint8), connectivity=8
+        )
+        for c in range(1, n_core):
+            sub = core_labels == c
+            rows, cols = np.nonzero(sub)
+            peaks.append((float(values[sub].max()), rows + y0, cols + x0))
+            cores[y0 : y0 + bh, x0 : x0 + bw][sub] = len(peaks)
+    centres, quality = [], []
+    for k, (peak, rows, cols) in enumerate(peaks, start=1):
+        area = len(rows)
+        if not min_area <= area <= max_area or peak < min_contrast:
             continue
-        region = cv2.dilate(component, grow) > 0
-        ring = (cv2.dilate(component, ring_kernel) > 0) & ~region
-        # pixels of other markers must not enter the ring or the region
-        other = (labels[ya:yb, xa:xb] != k) & (labels[ya:yb, xa:xb] != 0)
-        region &= ~other
-        ring &= ~(cv2.dilate(other.astype(np.uint8), grow) > 0)
-        level = float(np.median(patch[ring])) if ring.any() else 0.0
-        weights = np.where(region, np.maximum(patch - level, 0.0), 0.0)
-        total = weights.sum()
-        if not total > 0:
+        if exclude_border and (
+            rows.min() == 0 or cols.min() == 0 or rows.max() == h - 1 or cols.max() == w - 1
+        ):
             continue
-        yy, xx = np.mgrid[ya:yb, xa:xb]
-        centres.append([(weights * xx).sum() / total, (weights * yy).sum() / total])
+        if area > 1:
+            evals = np.linalg.eigvalsh(np.cov(np.stack([cols, rows]).astype(np.float64)))
+            if evals[0] <= 0 or np.sqrt(evals[-1] / evals[0]) > max_elongation:
+                continue
+        centre = _window_centroid(contrast, cores, k, cols, rows, area)
+        if centre is None:
+            continue
+        centres.append(centre)
         quality.append(peak / sigma)
     if not centres:
         return np.zeros((0, 2)), np.zeros(0)

@@ -5,11 +5,17 @@ from typing import Literal
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import lineax as lx
 import optimistix as optx
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from ._checks import as_float_array, check_correspondences
 from ._dlt import apply_transform, normalizing_transform, project_points
+
+# Levenberg-Marquardt steps from the normal equations (Cholesky): compiles about twice as fast
+# as the default QR of the damped Jacobian; parameters are scaled, so float64 keeps the
+# squared condition number harmless.
+NORMAL_CHOLESKY = lx.Normal(lx.Cholesky())
 
 Loss = Literal["l2", "huber", "cauchy"]
 _LOSSES = ("l2", "huber", "cauchy")
@@ -105,7 +111,7 @@ def _refine(P0, X, x, loss, loss_scale, inlier_threshold, max_rms, rounds, rtol,
     Pn0 = Pn0 / jnp.linalg.norm(Pn0)
     basis = _tangent_basis(Pn0.reshape(-1))
     pixel_scale = T2[0, 0]
-    solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
+    solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol, linear_solver=NORMAL_CHOLESKY)
 
     def errors_at(d):
         unweighted = (Pn0, basis, Xn, xn, pixel_scale, jnp.ones(X.shape[0], X.dtype))
