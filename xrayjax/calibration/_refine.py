@@ -161,8 +161,9 @@ def refine_projection(
     fixed by a chart of 11 parameters on the plane through `P0` orthogonal to it (Hartley
     normalised coordinates); robust losses are minimised by iteratively reweighted least
     squares: each round scales the residuals of point i by `sqrt(w_i)`, `w_i` the loss weight
-    (`robust_weights`) at the previous round's errors. Use float64 (`jax_enable_x64`): in
-    float32 the fit works with looser default tolerances.
+    (`robust_weights`) at the previous round's errors. The fit runs in JAX's default float
+    type: float64 when `jax_enable_x64` is on (recommended), else float32 with looser default
+    tolerances.
 
     **Arguments:**
 
@@ -187,7 +188,10 @@ def refine_projection(
     if reweighting_rounds < 1:
         raise ValueError(f"reweighting_rounds: expected >= 1, got {reweighting_rounds}")
     X, x = check_correspondences(X, x, minimum=6)
-    P0 = as_float_array(P0, "P0", (3, 4)).astype(X.dtype)
+    # optimistix's Levenberg-Marquardt needs one dtype throughout: float64 whenever x64 is on
+    dtype = jnp.result_type(float)
+    X, x = X.astype(dtype), x.astype(dtype)
+    P0 = as_float_array(P0, "P0", (3, 4)).astype(dtype)
     if P0.shape != (3, 4):
         raise ValueError(f"P0: expected shape (3, 4), got {P0.shape}")
     if inlier_threshold is None:
@@ -195,16 +199,20 @@ def refine_projection(
     double = X.dtype == jnp.float64
     tol = 1e-10 if double else 1e-5
     rounds = 1 if loss == "l2" else int(reweighting_rounds)
+
+    def dynamic(value):  # traced, so new values do not recompile
+        return jnp.asarray(value, dtype)
+
     return _refine(
         P0,
         X,
         x,
         loss,
-        loss_scale,
-        inlier_threshold,
-        max_rms,
+        dynamic(loss_scale),
+        dynamic(inlier_threshold),
+        dynamic(max_rms),
         rounds,
-        tol if rtol is None else rtol,
-        tol if atol is None else atol,
+        dynamic(tol if rtol is None else rtol),
+        dynamic(tol if atol is None else atol),
         max_steps,
     )

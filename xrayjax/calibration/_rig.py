@@ -346,7 +346,9 @@ def calibrate_rig(
     target = as_float_array(target, "target", (3,))
     if target.ndim != 2:
         raise ValueError(f"target: expected shape (N, 3), got {target.shape}")
-    dtype = target.dtype
+    # optimistix's Levenberg-Marquardt needs one dtype throughout: float64 whenever x64 is on
+    dtype = jnp.result_type(float)
+    target = target.astype(dtype)
     gammas = as_float_array(gammas, "gammas", (len(np.atleast_1d(np.asarray(gammas))),))
     gammas = gammas.astype(dtype).reshape(-1)
     n_views = gammas.shape[0]
