@@ -1,0 +1,28 @@
+"""The digital twin: a differentiable JAX X-ray renderer of bags on a rotation stage."""
+
+from ._bag import make_bag as make_bag
+from ._materials import (
+    MATERIALS as MATERIALS,
+    material_index as material_index,
+    material_mu as material_mu,
+    mu_table as mu_table,
+)
+from ._objects import (
+    Primitives as Primitives,
+    Scene as Scene,
+    Slabs as Slabs,
+    box as box,
+    cylinder as cylinder,
+    ellipsoid as ellipsoid,
+    make_scene as make_scene,
+    slab as slab,
+    sphere as sphere,
+)
+from ._render import display as display, line_integrals as line_integrals, render as render
+from ._rig import Rig as Rig
+from ._threats import (
+    THREATS as THREATS,
+    gdxray_threat as gdxray_threat,
+    procedural_threat as procedural_threat,
+)
+from ._views import sequence as sequence, threat_box as threat_box, visibility as visibility

@@ -1,0 +1,124 @@
+"""The rig: point source, flat-panel detector and rotation stage of the digital twin."""
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, ArrayLike, Float
+
+from ._camera import rotation_x, rotation_z
+
+# Object frame -> source (camera) frame at gamma = 0: object X -> image columns (right),
+# object Z (the stage axis, up) -> image rows upwards, object Y -> along the beam.
+_VIEW = ((1.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 1.0, 0.0))
+
+
+class Rig(eqx.Module):
+    """A cone-beam X-ray rig with a rotation stage, after the paper's hardware.
+
+    A point source at the origin of the camera frame; a flat panel (Canon CXDI-50G:
+    2208 x 2688 pixels of 0.16 mm) perpendicular to the central ray at `source_detector_mm`;
+    the rotation axis at `source_object_mm` from the source, parallel to the detector columns.
+    The object turns about its own Z axis by the stage angle gamma (and tilts about the
+    horizontal detector axis by `tilt`). A 3D point X of the object frame lands on the pixel
+    `project(P, X)` with `P = K [R | t]`, `R = V Rx(tilt) Rz(gamma)`, `t = (0, 0, source_object_mm)`,
+    `K = [[f, 0, u0], [0, f, v0], [0, 0, 1]]`, `f = source_detector_mm / (pixel_mm * binning)` and
+    the principal point at the detector centre plus `offset_mm`. Pixel (column j, row i) has
+    its centre at (j, i); binned images have shape `detector_shape // binning`.
+
+    Rendering and display: the effective photon energy `energy_kev` sets every material's mu;
+    the gray level is `white * (I/I0)**gain` (GDXray-like display curve, white background);
+    `photons` per binned pixel set the quantum noise, `blur_mm` the detector's Gaussian blur.
+
+    **Fields:**
+
+    - `source_detector_mm`, `source_object_mm`, `pixel_mm`, `offset_mm` (2,): geometry.
+    - `energy_kev`, `white`, `gain`, `photons`, `blur_mm`, `read_noise`: physics and display.
+    - `detector_shape` (static): (rows, columns) of the full panel.
+    - `binning` (static): pixels binned per side.
+    """
+
+    source_detector_mm: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=1000.0)
+    source_object_mm: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=850.0)
+    pixel_mm: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=0.16)
+    offset_mm: Float[Array, "2"] = eqx.field(converter=jnp.asarray, default=(0.0, 0.0))
+    energy_kev: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=60.0)
+    white: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=242.0)
+    gain: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=1.0)
+    photons: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=20000.0)
+    blur_mm: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=0.5)
+    read_noise: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=0.002)
+    detector_shape: tuple[int, int] = eqx.field(static=True, default=(2208, 2688))
+    binning: int = eqx.field(static=True, default=4)
+
+    def __check_init__(self):
+        if not isinstance(self.binning, int) or self.binning < 1:
+            raise ValueError(f"binning: expected a positive integer, got {self.binning!r}")
+        rows, cols = self.detector_shape
+        if rows // self.binning < 2 or cols // self.binning < 2:
+            raise ValueError(
+                f"binning: {self.binning} leaves fewer than 2 pixels of the "
+                f"{rows} x {cols} detector"
+            )
+        if jnp.shape(self.offset_mm) != (2,):
+            raise ValueError(f"offset_mm: expected shape (2,), got {jnp.shape(self.offset_mm)}")
+
+    @property
+    def image_shape(self) -> tuple[int, int]:
+        """(rows, columns) of a rendered image."""
+        return (self.detector_shape[0] // self.binning, self.detector_shape[1] // self.binning)
+
+    @property
+    def magnification(self) -> Float[Array, ""]:
+        """Magnification at the rotation axis, `source_detector_mm / source_object_mm`."""
+        return self.source_detector_mm / self.source_object_mm
+
+    def intrinsics(self) -> Float[Array, "3 3"]:
+        """The intrinsic matrix K in binned pixels."""
+        rows, cols = self.image_shape
+        pitch = self.pixel_mm * self.binning
+        f = self.source_detector_mm / pitch
+        u0 = (cols - 1) / 2 + self.offset_mm[0] / pitch
+        v0 = (rows - 1) / 2 + self.offset_mm[1] / pitch
+        zero = jnp.zeros_like(f)
+        one = jnp.ones_like(f)
+        return jnp.stack(
+            [jnp.stack([f, zero, u0]), jnp.stack([zero, f, v0]), jnp.stack([zero, zero, one])]
+        )
+
+    def pose(
+        self, gamma: Float[ArrayLike, ""], tilt: Float[ArrayLike, ""] = 0.0
+    ) -> tuple[Float[Array, "3 3"], Float[Array, "3"]]:
+        """Rotation R and translation t taking object coordinates to the source frame.
+
+        **Arguments:**
+
+        - `gamma`: stage angle in radians (rotation about the object's Z axis).
+        - `tilt`: tilt in radians about the horizontal detector axis, applied after gamma.
+
+        **Returns:** `(R, t)` with `X_source = R X + t`.
+        """
+        dtype = self.source_object_mm.dtype
+        gamma = jnp.asarray(gamma, dtype)
+        tilt = jnp.asarray(tilt, dtype)
+        view = jnp.asarray(_VIEW, dtype)
+        rotation = view @ rotation_x(tilt) @ rotation_z(gamma)
+        zero = jnp.zeros_like(self.source_object_mm)
+        translation = jnp.stack([zero, zero, self.source_object_mm])
+        return rotation, translation
+
+    def projection(
+        self, gamma: Float[ArrayLike, ""], tilt: Float[ArrayLike, ""] = 0.0
+    ) -> Float[Array, "3 4"]:
+        """The projection matrix `P = K [R | t]` of the view at stage angle `gamma`.
+
+        A point X (object frame, mm) is rendered at the pixel `P [X; 1]` (dehomogenised),
+        exactly where `render` puts it.
+
+        **Arguments:**
+
+        - `gamma`: stage angle in radians.
+        - `tilt`: tilt in radians about the horizontal detector axis.
+
+        **Returns:** `(3, 4)` projection matrix in binned pixels.
+        """
+        rotation, translation = self.pose(gamma, tilt)
+        return self.intrinsics() @ jnp.concatenate([rotation, translation[:, None]], axis=1)

@@ -1,0 +1,168 @@
+"""Ground truth of the twin: threat boxes, visibility, and whole rotation sequences."""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jax import lax
+from jaxtyping import Array, ArrayLike, Float, PRNGKeyArray
+
+from ._camera import project, rotation_matrix
+from ._objects import Scene
+from ._render import (
+    _check_angle,
+    _groups,
+    _line_integrals,
+    _window_sizes,
+    display,
+    line_integrals,
+)
+from ._rig import Rig
+
+# Line integral above which a pixel belongs to the threat's footprint (about 5% darker).
+FOOTPRINT_THRESHOLD = 0.05
+
+
+def _require_threat(scene):
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene: expected a Scene, got {type(scene).__name__}")
+    if scene.threat is None:
+        raise ValueError("scene: the scene has no threat (make_bag(..., threat=None)?)")
+
+
+def _outline_points(scene: Scene, rig: Rig):
+    threat = scene.threat
+    local = scene.threat_outline
+    width = jnp.maximum(threat.thickness[0], rig.pixel_mm * rig.binning / rig.magnification)
+    z = jnp.sign(local[:, 2]) * width / 2
+    local = jnp.stack([local[:, 0], local[:, 1], z], axis=1)
+    R = rotation_matrix(threat.angles[0])
+    return local @ R.T + threat.center[0][None, :]
+
+
+def threat_box(
+    scene: Scene, rig: Rig, gamma: Float[ArrayLike, ""], tilt: Float[ArrayLike, ""] = 0.0
+) -> Float[Array, "4"]:
+    """The box `(x1, y1, x2, y2)` (pixels) of the threat's projected footprint.
+
+    The bounding box of the projections (by `rig.projection(gamma, tilt)`) of the corners of
+    the convex hull of the threat's support on both faces of its plate, clipped to the image.
+    Every pixel the threat darkens lies inside it (up to the detector blur).
+
+    **Returns:** `(4,)` box in 0-based pixel coordinates.
+    """
+    _require_threat(scene)
+    gamma = _check_angle(gamma, "gamma")
+    tilt = _check_angle(tilt, "tilt")
+    uv = project(rig.projection(gamma, tilt), _outline_points(scene, rig))
+    rows, cols = rig.image_shape
+    lo = jnp.min(uv, axis=0)
+    hi = jnp.max(uv, axis=0)
+    x1, x2 = jnp.clip(lo[0], 0, cols - 1), jnp.clip(hi[0], 0, cols - 1)
+    y1, y2 = jnp.clip(lo[1], 0, rows - 1), jnp.clip(hi[1], 0, rows - 1)
+    return jnp.stack([x1, y1, x2, y2])
+
+
+def _face_on(scene: Scene, rig: Rig, gamma, tilt) -> Scene:
+    """The scene with its threat turned (about its centre) to face the source."""
+    threat = scene.threat
+    R_view, t = rig.pose(gamma, tilt)
+    source = -R_view.T @ t
+    c = threat.center[0]
+    ray = c - source
+    ray = ray / jnp.linalg.norm(ray)
+    R = rotation_matrix(threat.angles[0])
+    n = R[:, 2]
+    n = jnp.where(jnp.dot(n, ray) < 0, -n, n)
+    # Rotation about the axis n x ray taking n onto ray (Rodrigues).
+    axis = jnp.cross(n, ray)
+    s = jnp.linalg.norm(axis)
+    cos = jnp.dot(n, ray)
+    k = jnp.where(s > 1e-9, axis / jnp.where(s > 1e-9, s, 1.0), jnp.zeros_like(axis))
+    Kx = jnp.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]], dtype=c.dtype)
+    turn = jnp.eye(3, dtype=c.dtype) + s * Kx + (1 - cos) * (Kx @ Kx)
+    R_new = turn @ R
+    wy = jnp.arcsin(jnp.clip(R_new[0, 2], -1.0, 1.0))
+    wx = jnp.arctan2(-R_new[1, 2], R_new[2, 2])
+    wz = jnp.arctan2(-R_new[0, 1], R_new[0, 0])
+    angles = jnp.stack([wx, wy, wz])[None, :]
+    return eqx.tree_at(lambda sc: sc.threat.angles, scene, angles)
+
+
+def visibility(
+    scene: Scene, rig: Rig, gamma: Float[ArrayLike, ""], tilt: Float[ArrayLike, ""] = 0.0
+) -> Float[Array, ""]:
+    """Projected area of the threat relative to its face-on projected area.
+
+    Both areas count the pixels where the threat alone attenuates by more than
+    `FOOTPRINT_THRESHOLD` (line integral), the face-on one with the threat turned about its
+    centre to face the source. 1 is a good pose, near 0 an edge-on (bad) pose.
+
+    **Returns:** scalar ratio (>= 0; slightly above 1 is possible for thick threats).
+    """
+    _require_threat(scene)
+    gamma = _check_angle(gamma, "gamma")
+    tilt = _check_angle(tilt, "tilt")
+    here = line_integrals(scene, rig, gamma, tilt, only_threat=True)
+    ref = line_integrals(_face_on(scene, rig, gamma, tilt), rig, gamma, tilt, only_threat=True)
+    area = jnp.sum(here > FOOTPRINT_THRESHOLD)
+    ref_area = jnp.sum(ref > FOOTPRINT_THRESHOLD)
+    return (area / jnp.maximum(ref_area, 1)).astype(rig.source_object_mm.dtype)
+
+
+@eqx.filter_jit
+def _sequence(groups, scene, rig, gammas, tilt, keys, windows, edge, quantize, blur, noise):
+    def one(args):
+        gamma, key = args
+        integrals = _line_integrals(groups, rig, gamma, tilt, windows, edge)
+        image = display(integrals, rig, key if noise else None, blur=blur)
+        if quantize:
+            image = jnp.round(image).astype(jnp.uint8)
+        box = threat_box(scene, rig, gamma, tilt) if scene.threat is not None else None
+        return image, box, rig.projection(gamma, tilt)
+
+    return lax.map(one, (gammas, keys))
+
+
+def sequence(
+    scene: Scene,
+    rig: Rig,
+    gammas: Float[ArrayLike, " views"],
+    key: PRNGKeyArray | None = None,
+    *,
+    tilt: Float[ArrayLike, ""] = 0.0,
+    blur: bool = True,
+    edge_mm: float = 0.0,
+    quantize: bool = True,
+) -> tuple[Array, Float[Array, "views 4"] | None, Float[Array, "views 3 4"]]:
+    """Render a rotation sequence: images, threat boxes and projection matrices.
+
+    The paper's protocol (180 views in 2 degree steps) is
+    `sequence(scene, rig, jnp.deg2rad(jnp.arange(180) * 2.0), key)`. Views are rendered one
+    after the other (`lax.map`), each as `render` does, with its own noise key.
+
+    **Arguments:**
+
+    - `scene`, `rig`: what and how.
+    - `gammas`: `(views,)` stage angles in radians.
+    - `key`: noise key (split per view); None for noiseless images.
+    - `tilt`, `blur`, `edge_mm`: as for `render`.
+    - `quantize`: return `uint8` images (else float gray levels).
+
+    **Returns:** `(images (views, rows, cols), boxes (views, 4) or None without a threat,
+    P (views, 3, 4))`.
+    """
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene: expected a Scene, got {type(scene).__name__}")
+    dtype = rig.source_object_mm.dtype
+    gammas = jnp.asarray(gammas)
+    if gammas.ndim != 1 or gammas.shape[0] < 1:
+        raise ValueError(f"gammas: expected a non-empty 1D array of angles, got {gammas.shape}")
+    gammas = gammas.astype(dtype)
+    tilt = _check_angle(tilt, "tilt").astype(dtype)
+    noise = key is not None
+    keys = jax.random.split(key if noise else jax.random.key(0), gammas.shape[0])
+    groups = _groups(scene)
+    windows = _window_sizes(groups, rig)
+    return _sequence(
+        groups, scene, rig, gammas, tilt, keys, windows, float(edge_mm), quantize, blur, noise
+    )
