@@ -8,6 +8,7 @@ import pytest
 import xraylib
 
 from xrayjax import sim
+from xrayjax.geometry import project
 
 ENERGY = 60.0
 RIG = sim.Rig(binning=16, energy_kev=ENERGY)  # 138 x 168 pixels of 2.56 mm
@@ -35,7 +36,7 @@ def _rotation(angles):
     return rx @ ry @ rz
 
 
-def _project(P, X):
+def _project_numpy(P, X):
     h = np.asarray(P) @ np.append(np.asarray(X, float), 1.0)
     return h[:2] / h[2]
 
@@ -167,7 +168,7 @@ def test_box_cylinder_and_shell_chords_match_dense_sampling(shapes_scene, which)
             )
 
     # pixels around the target's projection
-    uv = _project(P, target)
+    uv = _project_numpy(P, target)
     rows, cols = RIG.image_shape
     v, u = np.mgrid[0:rows, 0:cols]
     near = np.hypot(u - uv[0], v - uv[1]) < radius * 1.6 / 2.56 + 2
@@ -197,7 +198,7 @@ def test_centroid_of_small_sphere_lies_at_its_projection():
         L = np.asarray(sim.line_integrals(scene, rig, gamma, tilt))
         P = rig.projection(gamma, tilt)
         for x in points:
-            uv = np.asarray(_project(P, x))
+            uv = np.asarray(project(P, jnp.asarray(x)))
             u0, v0 = np.round(uv).astype(int)
             win = L[v0 - 6 : v0 + 7, u0 - 6 : u0 + 7]
             assert win.sum() > 0
@@ -217,11 +218,11 @@ def test_projection_agrees_with_pixel_rays():
     assert K[0, 0] == pytest.approx(1000.0 / (0.16 * 16))
     # gamma turns the object about its Z axis: the stage axis projects onto the centre column
     for z in (-100.0, 0.0, 100.0):
-        u = np.asarray(_project(RIG.projection(0.4), (0.0, 0.0, z)))
+        u = np.asarray(_project_numpy(RIG.projection(0.4), (0.0, 0.0, z)))
         assert u[0] == pytest.approx((cols - 1) / 2, abs=1e-9)
     # object +Z is up in the image, +X to the right at gamma = 0
-    up = np.asarray(_project(RIG.projection(0.0), (0.0, 0.0, 50.0)))
-    right = np.asarray(_project(RIG.projection(0.0), (50.0, 0.0, 0.0)))
+    up = np.asarray(_project_numpy(RIG.projection(0.0), (0.0, 0.0, 50.0)))
+    right = np.asarray(_project_numpy(RIG.projection(0.0), (50.0, 0.0, 0.0)))
     assert up[1] < (rows - 1) / 2 and right[0] > (cols - 1) / 2
 
 
