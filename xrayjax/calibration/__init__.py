@@ -19,3 +19,14 @@ from ._refine import (
     refine_projection as refine_projection,
     robust_weights as robust_weights,
 )
+from ._rig import (
+    RigCalibration as RigCalibration,
+    StageRig as StageRig,
+    calibrate_rig as calibrate_rig,
+    rotation_from_vector as rotation_from_vector,
+)
+from ._target import (
+    load_target as load_target,
+    markers_from_images as markers_from_images,
+    reprojection_rms as reprojection_rms,
+)
