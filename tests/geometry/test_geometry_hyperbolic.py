@@ -90,33 +90,39 @@ def _c0001(root):
     return model, Hp, Ps, boxes, centres
 
 
-_PAD = 12  # more boxes than any C0001 view has; padding keeps one compiled shape
-_distance_matrix = jax.jit(g.epipolar_distance_matrix)
-_fundamental = jax.jit(g.fundamental_from_projections)
+_PAD = 12  # more boxes than any C0001 view has; padding gives one compiled shape
 
 
-def _distances(F, a, b):
-    """The eq. 5 table of `a` against `b`, through one compiled, padded shape."""
+@jax.jit
+def _tables(Ps_i, Ps_j, a, b):
+    """Eq. 5 tables for a batch of view pairs (padded point sets)."""
+    F = jax.vmap(g.fundamental_from_projections)(Ps_i, Ps_j)
+    return jax.vmap(g.epipolar_distance_matrix)(F, a, b)
+
+
+def _distance_tables(Ps, centres, pairs, boxes_from=None):
+    """`D[n]` = the eq. 5 table of the boxes of view k against those of view q (or of the view
+    `boxes_from[(k, q)]`, a control), for each pair `(k, q)` of 1-based image numbers.
+    """
     pad = lambda x: np.concatenate([x, np.full((_PAD - len(x), 2), 1e7)])  # noqa: E731
-    return np.asarray(_distance_matrix(F, pad(a), pad(b)))[: len(a), : len(b)]
-
-
-def _nearest_partner(F, a, b):
-    """For each point of `a`, the epipolar distance (eq. 5) to its nearest point of `b`."""
-    return _distances(F, a, b).min(axis=1)
+    other = [q if boxes_from is None else boxes_from[(k, q)] for k, q in pairs]
+    i = np.array([k - 1 for k, _ in pairs])
+    j = np.array([q - 1 for _, q in pairs])
+    a = np.stack([pad(centres[k]) for k, _ in pairs])
+    b = np.stack([pad(centres[o]) for o in other])
+    D = np.asarray(_tables(Ps[i], Ps[j], a, b))
+    return [
+        D[n, : len(centres[k]), : len(centres[o])]
+        for n, ((k, _), o) in enumerate(zip(pairs, other, strict=True))
+    ]
 
 
 def _partner_rate(Ps, centres, pairs, tol=3.0, boxes_from=None):
-    """Share of boxes of view k with a box of view q within `tol` px of their epipolar line;
-    `boxes_from` maps a pair to another view whose boxes replace those of q (a control).
-    """
-    found = total = 0
-    for k, q in pairs:
-        other = q if boxes_from is None else boxes_from[(k, q)]
-        d = _nearest_partner(_fundamental(Ps[k - 1], Ps[q - 1]), centres[k], centres[other])
-        found += int(np.sum(d < tol))
-        total += len(d)
-    return found / total
+    """Share of boxes of view k with a box of view q within `tol` px of their epipolar line."""
+    nearest = np.concatenate(
+        [D.min(axis=1) for D in _distance_tables(Ps, centres, pairs, boxes_from)]
+    )
+    return float(np.mean(nearest < tol))
 
 
 def test_c0001_tracked_defects_satisfy_the_epipolar_constraint(gdxray_root):
@@ -145,14 +151,9 @@ def test_c0001_wrong_rotation_convention_breaks_the_constraint(gdxray_root):
 def test_c0001_triangulated_defects_reproject_into_other_views_boxes(gdxray_root):
     model, Hp, Ps, boxes, centres = _c0001(gdxray_root)
     views, pairs, targets = [], [], []
-    for k in sorted(boxes):
-        if k + 3 not in boxes or k + 1 not in boxes:
-            continue
-        D = np.asarray(
-            g.epipolar_distance_matrix(
-                _fundamental(Ps[k - 1], Ps[k + 2]), centres[k], centres[k + 3]
-            )
-        )
+    triples = [k for k in sorted(boxes) if k + 3 in boxes and k + 1 in boxes]
+    tables = _distance_tables(Ps, centres, [(k, k + 3) for k in triples])
+    for k, D in zip(triples, tables, strict=True):
         for a in range(D.shape[0]):
             b = int(np.argmin(D[a]))
             if D[a, b] < 3.0:
