@@ -358,7 +358,9 @@ def test_render_vmap_over_gamma_equals_loop_and_display():
         np.testing.assert_allclose(batched[i], one, atol=1e-9)
     L = sim.line_integrals(scene, RIG, 0.0)
     gray = np.asarray(sim.render(scene, RIG, 0.0, blur=False))
-    expected = float(RIG.white) * np.exp(-float(RIG.gain) * np.asarray(L))
+    expected = float(RIG.black) + (float(RIG.white) - float(RIG.black)) * np.exp(
+        -float(RIG.gain) * np.asarray(L)
+    )
     np.testing.assert_allclose(gray, np.clip(expected, 0, 255), atol=1e-9)
     assert gray.max() == pytest.approx(float(RIG.white))
     noisy = sim.render(scene, RIG, 0.0, jax.random.key(0), quantize=True)

@@ -8,6 +8,7 @@ from ._materials import (
     mu_table as mu_table,
 )
 from ._objects import (
+    KINDS as KINDS,
     Primitives as Primitives,
     Scene as Scene,
     Slabs as Slabs,
@@ -15,9 +16,11 @@ from ._objects import (
     cylinder as cylinder,
     ellipsoid as ellipsoid,
     make_scene as make_scene,
+    rounded_box as rounded_box,
     slab as slab,
     sphere as sphere,
 )
+from ._realism import bag_mask as bag_mask, bag_statistics as bag_statistics
 from ._render import display as display, line_integrals as line_integrals, render as render
 from ._rig import Rig as Rig
 from ._threats import (

@@ -7,7 +7,7 @@ import jax
 import numpy as np
 from jaxtyping import PRNGKeyArray
 
-from ._objects import Scene, box, cylinder, ellipsoid, make_scene, slab
+from ._objects import Scene, box, cylinder, ellipsoid, make_scene, rounded_box, slab
 from ._rig import Rig
 from ._textures import fabric_texture, key_texture, pcb_texture, zip_puller_texture
 from ._threats import THREATS, gdxray_crop_paths, gdxray_threat, procedural_threat
@@ -303,7 +303,7 @@ def _pen(rng, packer, objs):
 
 
 def _toiletry(rng, packer, objs):
-    semi = np.array([rng.uniform(20, 45), rng.uniform(15, 30), rng.uniform(30, 70)])
+    semi = np.array([rng.uniform(14, 30), rng.uniform(10, 20), rng.uniform(22, 45)])
     c = packer.place(semi.max())
     R = _random_rotation(rng)
     ang = angles_from_matrix(R)
@@ -321,7 +321,7 @@ def _book(rng, packer, objs):
 
 def _contents(rng, objs, half, difficulty):
     """Clothes filling the bag: a low-density bulk and thin layers of folded fabric."""
-    objs.append(box((0, 0, 0), np.asarray(half) - 6.0, "cellulose", density=0.04))
+    objs.append(rounded_box((0, 0, 0), np.asarray(half), "cellulose", density=0.08))
     n_layers = int(round(2 + 2 * difficulty))
     for k in range(n_layers):
         y = (k + 0.5) / n_layers * 2 * half[1] - half[1]
@@ -342,9 +342,11 @@ def _contents(rng, objs, half, difficulty):
 
 
 def _bag_shell(rng, objs, half):
-    outer = np.asarray(half) + 4.0
+    half = np.asarray(half)
     tilt = angles_from_matrix(_rz(rng.normal(0, 0.06)))
-    objs.append(box((0, 0, 0), outer, "polyester", tilt, density=0.45, wall=2.0))
+    # a rounded fabric shell
+    semi = (half + 4.0) * rng.uniform(0.98, 1.04, 3)
+    objs.append(rounded_box((0, 0, 0), semi, "polyester", tilt, density=0.5, wall=2.5))
     # padded back panel and front pocket
     objs.append(
         box((0, half[1] - 6, 0), (half[0] - 8, 6, half[2] - 8), "polyethylene", tilt, density=0.12)
@@ -358,6 +360,21 @@ def _bag_shell(rng, objs, half):
             density=0.12,
         )
     )
+    # fabric folds and seams: soft thin creases curving over the bag
+    for _ in range(int(rng.integers(10, 18))):
+        start = rng.uniform(-1, 1, 3) * half * np.array([1.05, 1.1, 1.05])
+        pts = [start]
+        heading = rng.normal(size=3)
+        heading[1] *= 0.3
+        for _ in range(int(rng.integers(6, 14))):
+            heading = heading / np.linalg.norm(heading) + rng.normal(0, 0.35, 3)
+            heading[1] *= 0.3
+            heading /= np.linalg.norm(heading)
+            pts.append(np.clip(pts[-1] + rng.uniform(10, 25) * heading, -semi, semi))
+        width = rng.uniform(1.5, 4.0)
+        density = rng.uniform(0.4, 0.9)
+        for a, b in zip(pts[:-1], pts[1:], strict=True):
+            _segment(objs, a, b, width, "polyester", density=density)
     # zipper tracks along the top and the sides: rows of teeth in short slabs
     teeth = np.zeros(_SMALL)
     teeth[12:48, ::4] = 1.0
@@ -389,7 +406,7 @@ _CLUTTER = (
     (_keys, 1.0),
     (_zip, 2.0),
     (_pen, 1.5),
-    (_toiletry, 1.0),
+    (_toiletry, 0.5),
     (_book, 0.7),
 )
 

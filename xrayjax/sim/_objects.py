@@ -13,7 +13,7 @@ from ._materials import material_index
 Vec3 = Float[ArrayLike, "3"] | Sequence[float | int]
 Vec2 = Float[ArrayLike, "2"] | Sequence[float | int]
 
-KINDS = ("ellipsoid", "box", "cylinder")
+KINDS = ("ellipsoid", "box", "cylinder", "rounded_box")
 """Kinds of analytic primitives, in the order of their indices (`Primitives.kind`)."""
 
 # Upper limits (mm) of the bounding-radius classes objects are grouped by for windowed rendering.
@@ -34,6 +34,8 @@ class Primitives(eqx.Module):
     - box (1): `size` = half-extents along the local axes.
     - cylinder (2): elliptical cylinder along the local z axis; `size` = (radius x, radius y,
       half-length).
+    - rounded_box (3): the box of half-extents `size` cut by the ellipsoid of semi-axes
+      `1.3 * size` (rounded edges and corners).
 
     **Fields:** `kind (n,)`, `center (n, 3)` mm, `angles (n, 3)` rad, `size (n, 3)` mm,
     `wall (n,)` mm, `material (n,)` indices into `MATERIALS`, `density (n,)`; static: `bound`
@@ -120,7 +122,7 @@ def _material(material) -> int:
 def _primitive_bound(kind: int, size: np.ndarray) -> float:
     if kind == 0:
         return float(size.max())
-    if kind == 1:
+    if kind in (1, 3):
         return float(np.linalg.norm(size))
     return float(np.hypot(size[:2].max(), size[2]))
 
@@ -192,6 +194,21 @@ def box(
     **Returns:** a `Primitives` of one member.
     """
     return _primitive("box", center, half_extents, material, angles, density, wall)
+
+
+def rounded_box(
+    center: Vec3,
+    half_extents: Vec3,
+    material: str | int,
+    angles: Vec3 = (0.0, 0.0, 0.0),
+    density: float | int = 1.0,
+    wall: float | int = 0.0,
+) -> Primitives:
+    """A box with rounded edges: `half_extents` (mm) cut by an ellipsoid 1.3 times larger.
+
+    **Returns:** a `Primitives` of one member.
+    """
+    return _primitive("rounded_box", center, half_extents, material, angles, density, wall)
 
 
 def cylinder(

@@ -59,8 +59,10 @@ def _rays(M, o, a, b):
 # Per kind (ellipsoid, box, cylinder): which local axes enter the quadric |p / size|^2 <= 1
 # and which are bounded by the planes |p_i| <= size_i. A member's chord is the length of the
 # intersection of those intervals along the ray: one code path for every kind.
-_QUADRIC_AXES = np.array([[1, 1, 1], [0, 0, 0], [1, 1, 0]], np.int32)
-_PLANE_AXES = np.array([[0, 0, 0], [1, 1, 1], [0, 0, 1]], np.int32)
+_QUADRIC_AXES = np.array([[1, 1, 1], [0, 0, 0], [1, 1, 0], [1, 1, 1]], np.int32)
+_PLANE_AXES = np.array([[0, 0, 0], [1, 1, 1], [0, 0, 1], [1, 1, 1]], np.int32)
+# Semi-axes of the quadric relative to `size` (a rounded box: a box cut by an ellipsoid).
+_QUADRIC_SCALE = np.array([1.0, 1.0, 1.0, 1.3])
 _BIG = 1e6  # mm; an unbounded interval
 
 
@@ -69,7 +71,8 @@ def _chord(p, d, size, kind, edge):
     dtype = size.dtype
     quadric = jnp.asarray(_QUADRIC_AXES, dtype)[kind]
     plane = jnp.asarray(_PLANE_AXES, dtype)[kind]
-    scale = quadric / size
+    semi = size * jnp.asarray(_QUADRIC_SCALE, dtype)[kind]
+    scale = quadric / semi
     q = [p[i] * scale[i] for i in range(3)]
     e = [d[i] * scale[i] for i in range(3)]
     A = jnp.maximum(e[0] * e[0] + e[1] * e[1] + e[2] * e[2], _TINY)
@@ -77,7 +80,7 @@ def _chord(p, d, size, kind, edge):
     C = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] - 1.0
     # 1 - (distance from the centre to the ray)^2 in the quadric's normalised coordinates
     inside = (B * B - A * C) / A
-    smallest = jnp.min(jnp.where(quadric > 0, size, _BIG))
+    smallest = jnp.min(jnp.where(quadric > 0, semi, _BIG))
     inside = _relu(inside, 2.0 * edge / smallest, edge > 0)
     half_width = _safe_sqrt(inside / A)
     mid = -B / A
@@ -302,6 +305,15 @@ def _check_angle(value, name):
     return value
 
 
+def _check_inputs(scene, rig, edge_mm):
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene: expected a Scene, got {type(scene).__name__}")
+    if not isinstance(rig, Rig):
+        raise TypeError(f"rig: expected a Rig, got {type(rig).__name__}")
+    if not edge_mm >= 0:
+        raise ValueError(f"edge_mm: expected a value >= 0, got {edge_mm}")
+
+
 def line_integrals(
     scene: Scene,
     rig: Rig,
@@ -330,12 +342,7 @@ def line_integrals(
 
     **Returns:** `(rows, cols)` array of line integrals (dimensionless), `rig.image_shape`.
     """
-    if not isinstance(scene, Scene):
-        raise TypeError(f"scene: expected a Scene, got {type(scene).__name__}")
-    if not isinstance(rig, Rig):
-        raise TypeError(f"rig: expected a Rig, got {type(rig).__name__}")
-    if not edge_mm >= 0:
-        raise ValueError(f"edge_mm: expected a value >= 0, got {edge_mm}")
+    _check_inputs(scene, rig, edge_mm)
     dtype = rig.source_object_mm.dtype
     gamma = _check_angle(gamma, "gamma").astype(dtype)
     tilt = _check_angle(tilt, "tilt").astype(dtype)
@@ -344,16 +351,20 @@ def line_integrals(
     return _line_integrals(groups, rig, gamma, tilt, windows, float(edge_mm))
 
 
-def _gaussian_blur(image, sigma_px):
+def _detector_response(image, sigma_px, scatter, scatter_sigma_px):
+    """`image` blurred by a Gaussian of `sigma_px`, plus `scatter` times its wide blur."""
     pad = 16
     padded = jnp.pad(image, pad, mode="edge")
     rows, cols = padded.shape
     fy = jnp.fft.fftfreq(rows).astype(image.dtype)
     fx = jnp.fft.rfftfreq(cols).astype(image.dtype)
-    transfer = jnp.exp(-2.0 * (jnp.pi * sigma_px) ** 2 * (fy[:, None] ** 2 + fx[None, :] ** 2))
+    f2 = fy[:, None] ** 2 + fx[None, :] ** 2
+    transfer = jnp.exp(-2.0 * (jnp.pi * sigma_px) ** 2 * f2) + scatter * jnp.exp(
+        -2.0 * (jnp.pi * scatter_sigma_px) ** 2 * f2
+    )
     spectrum = jnp.fft.rfft2(padded)
     blurred = jnp.fft.irfft2(spectrum * transfer.astype(spectrum.dtype), s=padded.shape)
-    return blurred[pad:-pad, pad:-pad].astype(image.dtype)
+    return blurred[pad:-pad, pad:-pad].astype(image.dtype) / (1.0 + scatter)
 
 
 def display(
@@ -365,16 +376,20 @@ def display(
 ) -> Float[Array, "rows cols"]:
     """Detector and display model: gray levels from line integrals.
 
-    `I/I0 = exp(-integrals)` (Beer-Lambert), blurred by a Gaussian of `rig.blur_mm`, with
-    quantum noise of `rig.photons` per pixel and read noise `rig.read_noise` when `key` is
-    given, shown as `rig.white * (I/I0)**rig.gain`, clipped to [0, 255].
+    `I/I0 = exp(-integrals)` (Beer-Lambert); with `blur`, the detector response: a Gaussian
+    blur of `rig.blur_mm` plus scattered radiation (`rig.scatter` times a Gaussian blur of
+    `rig.scatter_mm`, normalised so the open beam stays 1); quantum noise of `rig.photons` per
+    pixel and read noise `rig.read_noise` when `key` is given; shown as
+    `rig.black + (rig.white - rig.black) * (I/I0)**rig.gain`, clipped to [0, 255].
 
     **Returns:** gray levels (float, not rounded), same shape as `integrals`.
     """
     intensity = jnp.exp(-integrals)
     if blur:
-        sigma = rig.blur_mm / (rig.pixel_mm * rig.binning)
-        intensity = _gaussian_blur(intensity, sigma)
+        pitch = rig.pixel_mm * rig.binning
+        intensity = _detector_response(
+            intensity, rig.blur_mm / pitch, rig.scatter, rig.scatter_mm / pitch
+        )
     if key is not None:
         k1, k2 = jax.random.split(key)
         z1 = jax.random.normal(k1, intensity.shape, intensity.dtype)
@@ -382,7 +397,8 @@ def display(
         positive = jnp.maximum(intensity, 0.0)
         intensity = intensity + _safe_sqrt(positive / rig.photons) * z1 + rig.read_noise * z2
     intensity = jnp.maximum(intensity, 1e-9)
-    return jnp.clip(rig.white * intensity**rig.gain, 0.0, 255.0)
+    gray = rig.black + (rig.white - rig.black) * intensity**rig.gain
+    return jnp.clip(gray, 0.0, 255.0)
 
 
 def render(
@@ -412,7 +428,18 @@ def render(
 
     **Returns:** `(rows, cols)` image of gray levels in [0, 255].
     """
-    integrals = line_integrals(scene, rig, gamma, tilt, edge_mm=edge_mm)
+    _check_inputs(scene, rig, edge_mm)
+    dtype = rig.source_object_mm.dtype
+    gamma = _check_angle(gamma, "gamma").astype(dtype)
+    tilt = _check_angle(tilt, "tilt").astype(dtype)
+    groups = _groups(scene)
+    windows = _window_sizes(groups, rig)
+    return _render_view(groups, rig, gamma, tilt, key, windows, float(edge_mm), blur, quantize)
+
+
+@eqx.filter_jit
+def _render_view(groups, rig, gamma, tilt, key, windows, edge, blur, quantize):
+    integrals = _line_integrals(groups, rig, gamma, tilt, windows, edge)
     image = display(integrals, rig, key, blur=blur)
     if quantize:
         return jnp.round(image).astype(jnp.uint8)

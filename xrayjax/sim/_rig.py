@@ -25,13 +25,17 @@ class Rig(eqx.Module):
     its centre at (j, i); binned images have shape `detector_shape // binning`.
 
     Rendering and display: the effective photon energy `energy_kev` sets every material's mu;
-    the gray level is `white * (I/I0)**gain` (GDXray-like display curve, white background);
-    `photons` per binned pixel set the quantum noise, `blur_mm` the detector's Gaussian blur.
+    the gray level is `black + (white - black) * (I/I0)**gain` (GDXray-like display curve,
+    white background);
+    `photons` per binned pixel set the quantum noise, `blur_mm` the detector's Gaussian blur,
+    `scatter` the share of scattered radiation (a wide Gaussian of `scatter_mm` of the
+    transmitted intensity added to it, as in real images where metal is never fully black).
 
     **Fields:**
 
     - `source_detector_mm`, `source_object_mm`, `pixel_mm`, `offset_mm` (2,): geometry.
-    - `energy_kev`, `white`, `gain`, `photons`, `blur_mm`, `read_noise`: physics and display.
+    - `energy_kev`, `white`, `black`, `gain`, `photons`, `blur_mm`, `read_noise`, `scatter`,
+      `scatter_mm`: physics and display.
     - `detector_shape` (static): (rows, columns) of the full panel.
     - `binning` (static): pixels binned per side.
     """
@@ -41,11 +45,14 @@ class Rig(eqx.Module):
     pixel_mm: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=0.16)
     offset_mm: Float[Array, "2"] = eqx.field(converter=jnp.asarray, default=(0.0, 0.0))
     energy_kev: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=60.0)
-    white: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=242.0)
+    white: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=250.0)
+    black: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=8.0)
     gain: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=1.0)
-    photons: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=20000.0)
-    blur_mm: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=0.5)
+    photons: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=80000.0)
+    blur_mm: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=0.6)
     read_noise: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=0.002)
+    scatter: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=0.12)
+    scatter_mm: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=40.0)
     detector_shape: tuple[int, int] = eqx.field(static=True, default=(2208, 2688))
     binning: int = eqx.field(static=True, default=4)
 

@@ -137,31 +137,30 @@ def razor_blade_texture(mm_per_texel: float = 0.15):
     return tex, np.array([w / 2, h / 2]), 0.4
 
 
+def _smooth_noise(rng, shape, sigma):
+    noise = cv2.GaussianBlur(rng.normal(0, 1, shape).astype(np.float32), (0, 0), sigma)
+    return noise / max(1e-6, float(noise.std()))
+
+
 def fabric_texture(rng: np.random.Generator, shape=(96, 96)):
-    """Folded cloth: overlapping layers with soft edges, creases and seams (relative density)."""
+    """Folded cloth: layers with curved soft edges, creases and seams (relative density)."""
     rows, cols = shape
     tex = np.zeros(shape, np.float32)
-    for _ in range(rng.integers(3, 7)):
-        n = rng.integers(4, 8)
-        cx, cy = rng.uniform(0, cols), rng.uniform(0, rows)
-        angle = np.sort(rng.uniform(0, 2 * np.pi, n))
-        radius = rng.uniform(0.25, 0.7, n) * min(rows, cols)
-        pts = np.stack([cx + radius * np.cos(angle), cy + radius * np.sin(angle)], 1)
-        mask = np.zeros(shape, np.uint8)
-        cv2.fillPoly(mask, [np.round(pts).astype(np.int32)], 1)
-        tex += mask * rng.uniform(0.2, 0.6)
-    for _ in range(rng.integers(4, 12)):
+    scale = min(rows, cols)
+    for _ in range(rng.integers(3, 6)):  # overlapping layers bounded by curvy level sets
+        level = _smooth_noise(rng, shape, scale / rng.uniform(5, 9))
+        layer = np.clip((level - rng.uniform(-0.3, 0.6)) * 4.0, 0.0, 1.0)
+        tex += layer * rng.uniform(0.2, 0.5)
+    for _ in range(rng.integers(8, 18)):  # creases: curved ridges of doubled fabric
         p0 = rng.uniform(0, 1, 2) * (cols, rows)
-        p1 = p0 + rng.normal(0, 0.4, 2) * (cols, rows)
-        mid = (p0 + p1) / 2 + rng.normal(0, 0.1, 2) * (cols, rows)
-        t = np.linspace(0, 1, 16)[:, None]
+        p1 = p0 + rng.normal(0, 0.35, 2) * (cols, rows)
+        mid = (p0 + p1) / 2 + rng.normal(0, 0.15, 2) * (cols, rows)
+        t = np.linspace(0, 1, 24)[:, None]
         curve = (1 - t) ** 2 * p0 + 2 * (1 - t) * t * mid + t**2 * p1
-        mask = np.zeros(shape, np.uint8)
-        cv2.polylines(mask, [np.round(curve).astype(np.int32)], False, 1, int(rng.integers(1, 3)))
-        tex += mask * rng.uniform(0.3, 0.9)
-    tex = cv2.GaussianBlur(tex, (0, 0), 0.8)
-    noise = cv2.GaussianBlur(rng.normal(0, 1, shape).astype(np.float32), (0, 0), 6)
-    tex = tex * (1 + 0.4 * noise / max(1e-6, float(np.abs(noise).max())))
+        mask = np.zeros(shape, np.float32)
+        cv2.polylines(mask, [np.round(curve).astype(np.int32)], False, 1.0, int(rng.integers(1, 3)))
+        tex += cv2.GaussianBlur(mask, (0, 0), rng.uniform(0.6, 1.5)) * rng.uniform(0.5, 1.5)
+    tex *= 1 + 0.3 * _smooth_noise(rng, shape, scale / 12)
     return np.clip(tex.astype(float), 0.0, None)
 
 

@@ -159,6 +159,8 @@ def gdxray_threat(
     rig = Rig() if rig is None else rig
     thickness = _THICKNESS_MM[kind]
     mu = material_mu("steel", float(rig.energy_kev))
+    # display units of the crop -> line integral of the rig: -log((g - black)/(white - black))
+    # = gain * L, with the crop's own background as white
     fill = np.clip(atten.astype(float), 0.0, None) / (float(rig.gain) * mu * thickness)
     half = size_mm / 2
     return slab(center, half, thickness, fill, "steel", angles=angles, samples=samples)

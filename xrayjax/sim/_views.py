@@ -3,19 +3,11 @@
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jax import lax
 from jaxtyping import Array, ArrayLike, Float, PRNGKeyArray
 
 from ._camera import project, rotation_matrix
 from ._objects import Scene
-from ._render import (
-    _check_angle,
-    _groups,
-    _line_integrals,
-    _window_sizes,
-    display,
-    line_integrals,
-)
+from ._render import _check_angle, _groups, _render_view, _window_sizes, line_integrals
 from ._rig import Rig
 
 # Line integral above which a pixel belongs to the threat's footprint (about 5% darker).
@@ -53,6 +45,11 @@ def threat_box(
     _require_threat(scene)
     gamma = _check_angle(gamma, "gamma")
     tilt = _check_angle(tilt, "tilt")
+    return _threat_box(scene, rig, gamma, tilt)
+
+
+@eqx.filter_jit
+def _threat_box(scene, rig, gamma, tilt):
     uv = project(rig.projection(gamma, tilt), _outline_points(scene, rig))
     rows, cols = rig.image_shape
     lo = jnp.min(uv, axis=0)
@@ -109,20 +106,6 @@ def visibility(
     return (area / jnp.maximum(ref_area, 1)).astype(rig.source_object_mm.dtype)
 
 
-@eqx.filter_jit
-def _sequence(groups, scene, rig, gammas, tilt, keys, windows, edge, quantize, blur, noise):
-    def one(args):
-        gamma, key = args
-        integrals = _line_integrals(groups, rig, gamma, tilt, windows, edge)
-        image = display(integrals, rig, key if noise else None, blur=blur)
-        if quantize:
-            image = jnp.round(image).astype(jnp.uint8)
-        box = threat_box(scene, rig, gamma, tilt) if scene.threat is not None else None
-        return image, box, rig.projection(gamma, tilt)
-
-    return lax.map(one, (gammas, keys))
-
-
 def sequence(
     scene: Scene,
     rig: Rig,
@@ -133,12 +116,14 @@ def sequence(
     blur: bool = True,
     edge_mm: float = 0.0,
     quantize: bool = True,
+    progress: bool = False,
 ) -> tuple[Array, Float[Array, "views 4"] | None, Float[Array, "views 3 4"]]:
     """Render a rotation sequence: images, threat boxes and projection matrices.
 
     The paper's protocol (180 views in 2 degree steps) is
-    `sequence(scene, rig, jnp.deg2rad(jnp.arange(180) * 2.0), key)`. Views are rendered one
-    after the other (`lax.map`), each as `render` does, with its own noise key.
+    `sequence(scene, rig, jnp.deg2rad(jnp.arange(180) * 2.0), key)`. Each view is one call of
+    the same compiled renderer as `render` (with its own noise key), so a sequence costs one
+    compilation; use `jax.vmap` over `render` to batch views inside your own jitted code.
 
     **Arguments:**
 
@@ -147,6 +132,7 @@ def sequence(
     - `key`: noise key (split per view); None for noiseless images.
     - `tilt`, `blur`, `edge_mm`: as for `render`.
     - `quantize`: return `uint8` images (else float gray levels).
+    - `progress`: show a progress bar (tqdm).
 
     **Returns:** `(images (views, rows, cols), boxes (views, 4) or None without a threat,
     P (views, 3, 4))`.
@@ -157,12 +143,34 @@ def sequence(
     gammas = jnp.asarray(gammas)
     if gammas.ndim != 1 or gammas.shape[0] < 1:
         raise ValueError(f"gammas: expected a non-empty 1D array of angles, got {gammas.shape}")
+    if not bool(jnp.all(jnp.isfinite(gammas))):
+        raise ValueError("gammas: expected finite angles")
     gammas = gammas.astype(dtype)
     tilt = _check_angle(tilt, "tilt").astype(dtype)
-    noise = key is not None
-    keys = jax.random.split(key if noise else jax.random.key(0), gammas.shape[0])
+    keys = None if key is None else jax.random.split(key, gammas.shape[0])
     groups = _groups(scene)
     windows = _window_sizes(groups, rig)
-    return _sequence(
-        groups, scene, rig, gammas, tilt, keys, windows, float(edge_mm), quantize, blur, noise
+    views = range(gammas.shape[0])
+    if progress:
+        from tqdm import tqdm
+
+        views = tqdm(views, desc="rendering", unit="view")
+    images, boxes, Ps = [], [], []
+    for i in views:
+        k = None if keys is None else keys[i]
+        images.append(
+            _render_view(groups, rig, gammas[i], tilt, k, windows, float(edge_mm), blur, quantize)
+        )
+        if scene.threat is not None:
+            boxes.append(_threat_box(scene, rig, gammas[i], tilt))
+        Ps.append(_projection(rig, gammas[i], tilt))
+    return (
+        jnp.stack(images),
+        jnp.stack(boxes) if boxes else None,
+        jnp.stack(Ps),
     )
+
+
+@eqx.filter_jit
+def _projection(rig, gamma, tilt):
+    return rig.projection(gamma, tilt)

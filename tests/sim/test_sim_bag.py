@@ -1,0 +1,153 @@
+"""Bags, threats, ground-truth boxes, visibility and sequences of the twin."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from xrayjax import sim
+from xrayjax.geometry import rotation_matrix
+
+RIG = sim.Rig(binning=8)  # 276 x 336
+
+
+@pytest.fixture(scope="module")
+def bag():
+    return sim.make_bag(jax.random.key(7), threat="handgun", n_clutter=6, textures="procedural")
+
+
+def _leaves(scene):
+    return [np.asarray(x) for x in jax.tree.leaves(scene)]
+
+
+def test_make_bag_is_deterministic_and_varies_with_key(bag):
+    again = sim.make_bag(jax.random.key(7), threat="handgun", n_clutter=6, textures="procedural")
+    other = sim.make_bag(jax.random.key(8), threat="handgun", n_clutter=6, textures="procedural")
+    assert all(np.array_equal(a, b) for a, b in zip(_leaves(bag), _leaves(again), strict=True))
+    assert not np.array_equal(np.asarray(bag.threat.center), np.asarray(other.threat.center))
+    assert bag.threat_name == "handgun" and bag.threat is not None
+    # the threat lies inside the bag, its plate normal within ~26 degrees of horizontal
+    Rt = np.asarray(rotation_matrix(*bag.threat.angles[0]))
+    assert abs(Rt[2, 2]) < np.sin(np.deg2rad(27))
+    assert np.all(np.abs(np.asarray(bag.threat.center[0])) < 150)
+
+
+def test_bag_renders_finite_gdxray_like_image(bag):
+    image = np.asarray(sim.render(bag, RIG, 0.3, jax.random.key(0), quantize=True))
+    assert image.shape == RIG.image_shape and image.dtype == np.uint8
+    assert np.median(image[:5]) > 230  # white background above the bag
+    stats = sim.bag_statistics(image)
+    assert 0.2 < stats["area"] / image.size < 0.95
+    assert 0.0 < stats["near_black"] < 0.6
+    float_image = sim.render(bag, RIG, 0.3)
+    assert bool(jnp.all(jnp.isfinite(float_image)))
+
+
+def _threat_alone(kind, center, angles):
+    threat = sim.procedural_threat(kind, center=center, angles=angles)
+    return sim.make_scene([], threat=threat, threat_name=kind)
+
+
+@pytest.mark.parametrize("kind", ["handgun", "razor_blade"])
+def test_threat_box_contains_the_threats_pixels_and_is_tight(kind):
+    rng = np.random.default_rng(1 if kind == "handgun" else 2)
+    rig = sim.Rig(binning=8)
+    for _ in range(2):
+        angles = rng.uniform(-np.pi, np.pi, 3)
+        center = rng.uniform(-60, 60, 3)
+        scene = _threat_alone(kind, center, angles)
+        for gamma in (0.0, 1.1, 2.3):
+            L = np.asarray(sim.line_integrals(scene, rig, gamma, only_threat=True))
+            dark = np.argwhere(L > 1e-3)
+            assert len(dark) > 5
+            x1, y1, x2, y2 = np.asarray(sim.threat_box(scene, rig, gamma))
+            rows, cols = dark[:, 0], dark[:, 1]
+            assert x1 - 1 <= cols.min() and cols.max() <= x2 + 1
+            assert y1 - 1 <= rows.min() and rows.max() <= y2 + 1
+            # tight: within a texel-and-a-pixel of the extreme dark pixels
+            assert cols.min() - x1 < 3 and x2 - cols.max() < 3
+            assert rows.min() - y1 < 3 and y2 - rows.max() < 3
+
+
+def test_visibility_is_one_face_on_and_falls_as_cos():
+    # face-on at gamma = 0 (its normal along the beam), turning edge-on with the stage
+    scene = _threat_alone("razor_blade", (0.0, 0.0, 0.0), (-np.pi / 2, 0.0, 0.0))
+    rig = sim.Rig(binning=4)
+    face_on = float(sim.visibility(scene, rig, 0.0))
+    assert face_on == pytest.approx(1.0, abs=0.02)
+    for deg in (40.0, 70.0):
+        vis = float(sim.visibility(scene, rig, np.deg2rad(deg)))
+        assert vis == pytest.approx(np.cos(np.deg2rad(deg)), abs=0.05)
+    assert float(sim.visibility(scene, rig, np.deg2rad(90.0))) < 0.1
+    gun = _threat_alone("handgun", (20.0, -10.0, 0.0), (-np.pi / 2, 0.0, 0.3))
+    vis = [float(sim.visibility(gun, RIG, np.deg2rad(d))) for d in (0.0, 45.0, 90.0)]
+    assert vis[0] == pytest.approx(1.0, abs=0.05)
+    assert vis[0] > vis[1] > vis[2]
+    assert vis[2] < 0.5  # edge-on, a 28 mm thick pistol keeps a bar of its length
+
+
+def test_sequence_images_boxes_and_projections(bag):
+    gammas = jnp.deg2rad(jnp.array([0.0, 2.0, 90.0]))
+    images, boxes, P = sim.sequence(bag, RIG, gammas, jax.random.key(3))
+    assert images.shape == (3,) + RIG.image_shape and images.dtype == jnp.uint8
+    for i, g in enumerate(gammas):
+        np.testing.assert_allclose(boxes[i], sim.threat_box(bag, RIG, g), atol=1e-9)
+        np.testing.assert_allclose(P[i], RIG.projection(g), atol=1e-9)
+    one = sim.render(bag, RIG, gammas[1], jax.random.split(jax.random.key(3), 3)[1], quantize=True)
+    np.testing.assert_array_equal(images[1], one)
+    # the threat's box holds its darkest pixels in the rendered image
+    L = np.asarray(sim.line_integrals(bag, RIG, gammas[0], only_threat=True))
+    rows, cols = np.nonzero(L > 0.5)
+    x1, y1, x2, y2 = np.asarray(boxes[0])
+    assert np.all((cols >= x1 - 1) & (cols <= x2 + 1) & (rows >= y1 - 1) & (rows <= y2 + 1))
+    assert np.mean(np.asarray(images[0])[rows, cols]) < 60
+
+
+def test_bag_without_threat():
+    scene = sim.make_bag(jax.random.key(1), threat=None, n_clutter=2, textures="procedural")
+    assert scene.threat is None
+    with pytest.raises(ValueError, match="no threat"):
+        sim.threat_box(scene, RIG, 0.0)
+
+
+def test_make_bag_rejects_bad_arguments(monkeypatch):
+    key = jax.random.key(0)
+    with pytest.raises(ValueError, match="threat"):
+        sim.make_bag(key, threat="shuriken")
+    with pytest.raises(ValueError, match="difficulty"):
+        sim.make_bag(key, difficulty=1.5)
+    with pytest.raises(ValueError, match="n_clutter"):
+        sim.make_bag(key, n_clutter=-1)
+    with pytest.raises(ValueError, match="textures"):
+        sim.make_bag(key, textures="photoreal")
+    monkeypatch.delenv("XRAYJAX_GDXRAY", raising=False)
+    with pytest.raises(FileNotFoundError, match="XRAYJAX_GDXRAY"):
+        sim.make_bag(key, textures="gdxray")
+    with pytest.raises(ValueError, match="gammas"):
+        sim.sequence(sim.make_scene([sim.sphere((0, 0, 0), 5.0, "steel")]), RIG, jnp.zeros(0))
+
+
+def test_gdxray_crop_threat_keeps_the_crops_attenuation_and_size(gdxray_root):
+    import cv2
+
+    path = gdxray_root / "Baggages" / "B0049" / "B0049_0001.jpg"
+    rig = sim.Rig(binning=4)
+    threat = sim.gdxray_threat(path, "handgun", rig)
+    gray = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    from xrayjax.sim._threats import GDXRAY_CROP_MM_PER_PIXEL, attenuation_from_crop
+
+    atten = attenuation_from_crop(gray)
+    area_mm2 = (atten > 0).sum() * GDXRAY_CROP_MM_PER_PIXEL**2
+    scene = sim.make_scene([], threat=threat, threat_name="handgun")
+    L = np.asarray(sim.line_integrals(scene, rig, 0.0, only_threat=True))
+    pixel_mm = float(rig.pixel_mm * rig.binning / rig.magnification)  # at the stage axis
+    rendered_mm2 = (L > 0.04).sum() * pixel_mm**2
+    assert rendered_mm2 == pytest.approx(area_mm2, rel=0.1)
+    # face-on, gain * line integral is the crop's display attenuation (saturated parts too)
+    inside = L > 0.04
+    assert float(rig.gain) * np.percentile(L[inside], 90) == pytest.approx(
+        np.percentile(atten[atten > 0.04], 90), rel=0.1
+    )
+    assert float(rig.gain) * np.percentile(L[L > 0.04], 50) == pytest.approx(
+        np.percentile(atten[atten > 0.04], 50), rel=0.15
+    )
