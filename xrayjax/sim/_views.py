@@ -121,7 +121,7 @@ def sequence(
     """Render a rotation sequence: images, threat boxes and projection matrices.
 
     The paper's protocol (180 views in 2 degree steps) is
-    `sequence(scene, rig, jnp.deg2rad(jnp.arange(180) * 2.0), key)`. Each view is one call of
+    `sequence(scene, rig, jnp.deg2rad(2.0 * jnp.arange(180.0)), key)`. Each view is one call of
     the same compiled renderer as `render` (with its own noise key), so a sequence costs one
     compilation; use `jax.vmap` over `render` to batch views inside your own jitted code.
 
