@@ -1,6 +1,13 @@
 """The digital twin: a differentiable JAX X-ray renderer of bags on a rotation stage."""
 
 from ._bag import make_bag as make_bag
+from ._calibration import (
+    ball_target as ball_target,
+    ball_target_definition as ball_target_definition,
+    ball_target_images as ball_target_images,
+    load_ball_target as load_ball_target,
+    write_ball_target_images as write_ball_target_images,
+)
 from ._materials import (
     MATERIALS as MATERIALS,
     material_index as material_index,
