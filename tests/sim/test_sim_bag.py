@@ -43,6 +43,15 @@ def test_bag_renders_finite_gdxray_like_image(bag):
     assert bool(jnp.all(jnp.isfinite(float_image)))
 
 
+def test_bag_line_integrals_match_the_numpy_reference_without_windows(bag):
+    from xrayjax.sim._reference import line_integrals_numpy
+
+    L = np.asarray(sim.line_integrals(bag, RIG, 0.3))
+    reference = line_integrals_numpy(bag, RIG, 0.3, windows=False)
+    assert reference.max() > 5.0
+    np.testing.assert_allclose(L, reference, rtol=1e-9, atol=1e-9)
+
+
 def _threat_alone(kind, center, angles):
     threat = sim.procedural_threat(kind, center=center, angles=angles)
     return sim.make_scene([], threat=threat, threat_name=kind)
