@@ -5,17 +5,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
-from jaxtyping import Array, ArrayLike, Float, Int
+from jaxtyping import Array, ArrayLike, Float, Int, Real
 
 from ..geometry import HyperbolicModel, project_hyperbolic, rotation_matrix, undistort_hyperbolic
 from ._markers import detect_markers
 from ._matching import grid_indices
 
 
-def cubic_monomials(q: Float[Array, "*n 2"]) -> Float[Array, "*n 10"]:
+def cubic_monomials(q: Float[ArrayLike, "*n 2"]) -> Float[Array, "*n 10"]:
     """The 10 terms `1, x, y, xy, x^2, y^2, yx^2, xy^2, x^3, y^3` of a bivariate cubic
     (the distortion polynomial of Mery, Computer Vision for X-Ray Testing, sec. 3.5).
     """
+    q = jnp.asarray(q)
     x, y = q[..., 0], q[..., 1]
     one = jnp.ones_like(x)
     return jnp.stack([one, x, y, x * y, x**2, y**2, y * x**2, x * y**2, x**3, y**3], axis=-1)
@@ -235,7 +236,7 @@ def _fit_models(points, plate, extent, pitch, f, tz, alpha, max_steps):
 
 
 def fit_plate_distortion(
-    image: Float[ArrayLike, "h w"],
+    image: Real[ArrayLike, "h w"],
     pitch: float = 1.0,
     grid: tuple[int, int] = (14, 11),
     *,

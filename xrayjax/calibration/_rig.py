@@ -12,7 +12,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
 from ..geometry import project
 from ._checks import as_float_array
-from ._dlt import dlt
+from ._dlt import _dlt_core, dlt
 from ._refine import NORMAL_CHOLESKY
 
 
@@ -197,8 +197,8 @@ def _rig_from_vector(v: Array) -> StageRig:
 
 
 def _unpack(p: Array, args):
-    start, scales, free, n_views = args[3], args[4], args[5], args[6]
-    full = start + scales * (free @ p)
+    start, transform, free, n_views = args[3], args[4], args[5], args[6]
+    full = start + free @ (transform @ p)
     rig = _rig_from_vector(full[:13])
     offsets = jnp.concatenate([jnp.zeros(1, full.dtype), full[13 : 13 + n_views - 1]])
     return rig, offsets
@@ -211,15 +211,23 @@ def _rig_residuals(p: Float[Array, " p"], args) -> Float[Array, "K 2"]:
     return jax.vmap(project)(Ps[view], X) - x
 
 
+def _preconditioned(p0, args):
+    # Whiten the Jacobian at the start, J0 = U diag(s) V^T: with parameters q, theta = theta0 +
+    # V diag(1/s) q, the Jacobian is orthonormal at the start, so Levenberg-Marquardt takes
+    # Gauss-Newton steps at once even along the nearly degenerate directions of a rig (focal
+    # length against distance, principal point against translation). Directions with
+    # s < 1e-9 s_max are left scaled by 1e9 / s_max (truly degenerate: a gauge).
+    X, x, view, start, transform, free, n_views, gammas = args
+    J0 = jax.jacfwd(_rig_residuals)(p0, args).reshape(-1, p0.shape[0])
+    _, s, vt = jnp.linalg.svd(J0, full_matrices=False)
+    s = jnp.maximum(s, 1e-9 * s[0])
+    return (X, x, view, start, transform @ (vt.T / s[None, :]), free, n_views, gammas)
+
+
 @eqx.filter_jit
 def _solve(p0, args, marker, rtol, atol, max_steps, max_rms):
-    # Jacobi scaling: one unit of every parameter moves the residuals by about one pixel.
-    J0 = jax.jacfwd(_rig_residuals)(p0, args).reshape(-1, p0.shape[0])
-    norms = jnp.linalg.norm(J0, axis=0)
-    unit = jnp.where(norms > 0, 1.0 / jnp.where(norms > 0, norms, 1.0), 1.0)
-    X, x, view, start, scales, free, n_views, gammas = args
-    scales = scales * (free @ unit)
-    args = (X, x, view, start, scales, free, n_views, gammas)
+    args = _preconditioned(p0, args)
+    X, x, view, start, transform, free, n_views, gammas = args
     solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol, linear_solver=NORMAL_CHOLESKY)
     sol = optx.least_squares(_rig_residuals, solver, p0, args, max_steps=max_steps, throw=False)
     p = sol.value
@@ -230,8 +238,7 @@ def _solve(p0, args, marker, rtol, atol, max_steps, max_rms):
     inv_s2 = jnp.where(s > 1e-12 * s[0], 1.0 / jnp.where(s > 0, s, 1.0) ** 2, 0.0)
     dof = jnp.maximum(residuals.size - p0.shape[0], 1)
     sigma2 = jnp.sum(residuals**2) / dof
-    S = free.T @ scales
-    covariance = (vt.T * inv_s2[None, :]) @ vt * sigma2 * S[:, None] * S[None, :]
+    covariance = transform @ ((vt.T * inv_s2[None, :]) @ vt) @ transform.T * sigma2
     std = free @ jnp.sqrt(jnp.maximum(jnp.diag(covariance), 0.0))
     rig, offsets = _unpack(p, args)
     rig_std = _rig_from_vector(std[:13])
@@ -264,6 +271,9 @@ def _solve(p0, args, marker, rtol, atol, max_steps, max_rms):
         steps=sol.stats["num_steps"],
         success=success,
     )
+
+
+_dlt_batch = jax.jit(jax.vmap(_dlt_core))
 
 
 def _initial_rig(Ps: np.ndarray, gammas: np.ndarray) -> StageRig:
@@ -301,6 +311,99 @@ def _initial_rig(Ps: np.ndarray, gammas: np.ndarray) -> StageRig:
         axis_angles=np.array([alpha, beta]),
         axis_offset=np.zeros(2),
     )
+
+
+def _rig_problem(
+    marker_sets, gammas, target, rig0, marker_ids, fit_axis, fit_axis_offset, fit_angle_offsets
+):
+    # Checked inputs -> (p0, args, marker) of the scaled least-squares problem.
+    target = as_float_array(target, "target", (3,))
+    if target.ndim != 2:
+        raise ValueError(f"target: expected shape (N, 3), got {target.shape}")
+    # optimistix's Levenberg-Marquardt needs one dtype throughout: float64 whenever x64 is on
+    dtype = jnp.result_type(float)
+    target = target.astype(dtype)
+    gammas = as_float_array(gammas, "gammas", (len(np.atleast_1d(np.asarray(gammas))),))
+    gammas = gammas.astype(dtype).reshape(-1)
+    n_views = gammas.shape[0]
+    if len(marker_sets) != n_views:
+        raise ValueError(
+            f"marker_sets, gammas: expected one marker set per angle, got {len(marker_sets)} "
+            f"and {n_views}"
+        )
+    if n_views < 2:
+        raise ValueError(f"gammas: need at least 2 views, got {n_views}")
+    if marker_ids is not None and len(marker_ids) != n_views:
+        raise ValueError(f"marker_ids: expected {n_views} index arrays, got {len(marker_ids)}")
+    xs, Xs, views, markers = [], [], [], []
+    for i, pts in enumerate(marker_sets):
+        pts = np.asarray(pts, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 2:
+            raise ValueError(f"marker_sets[{i}]: expected shape (n, 2), got {pts.shape}")
+        if not np.all(np.isfinite(pts)):
+            raise ValueError(f"marker_sets[{i}]: must be finite (got NaN or inf)")
+        if marker_ids is None:
+            ids = np.arange(target.shape[0])
+            if len(pts) != target.shape[0]:
+                raise ValueError(
+                    f"marker_sets[{i}]: without marker_ids every view must list all "
+                    f"{target.shape[0]} markers, got {len(pts)}"
+                )
+        else:
+            ids = np.asarray(marker_ids[i], dtype=np.int64).reshape(-1)
+            if ids.shape[0] != pts.shape[0]:
+                raise ValueError(
+                    f"marker_ids[{i}]: expected {pts.shape[0]} indices, got {ids.shape[0]}"
+                )
+            if ids.size and (ids.min() < 0 or ids.max() >= target.shape[0]):
+                raise ValueError(f"marker_ids[{i}]: indices must lie in [0, {target.shape[0]})")
+        xs.append(pts)
+        Xs.append(np.asarray(target)[ids])
+        views.append(np.full(len(ids), i))
+        markers.append(ids)
+    x = jnp.asarray(np.concatenate(xs), dtype)
+    X = jnp.asarray(np.concatenate(Xs), dtype)
+    view = jnp.asarray(np.concatenate(views))
+    marker = jnp.asarray(np.concatenate(markers))
+    g = np.asarray(gammas, dtype=np.float64)
+    if rig0 is None:
+        for i in range(n_views):
+            if len(xs[i]) < 6:
+                raise ValueError(
+                    f"marker_sets[{i}]: {len(xs[i])} markers; without rig0 every view needs >= 6"
+                )
+        if len({len(v) for v in xs}) == 1:  # one batched DLT for views of equal size
+            Ps, coplanar, degenerate = _dlt_batch(
+                jnp.asarray(np.stack(Xs), dtype), jnp.asarray(np.stack(xs), dtype)
+            )
+            for i in np.nonzero(np.asarray(coplanar) | np.asarray(degenerate))[0]:
+                dlt(Xs[i], xs[i])  # raises the per-view error
+            Ps = np.asarray(Ps)
+        else:
+            Ps = np.stack([np.asarray(dlt(Xs[i], xs[i])) for i in range(n_views)])
+        rig0 = _initial_rig(Ps, g)
+    start_rig = np.asarray(_rig_to_vector(rig0), dtype=np.float64)
+    start = np.concatenate([start_rig, np.zeros(n_views - 1)])
+    free_mask = np.ones(13 + n_views - 1, dtype=bool)
+    if not fit_axis:
+        free_mask[9:11] = False
+    if not fit_axis_offset:
+        free_mask[11:13] = False
+    if not fit_angle_offsets:
+        free_mask[13:] = False
+    free = np.eye(len(free_mask))[:, free_mask]
+    args = (
+        X,
+        x,
+        view,
+        jnp.asarray(start, dtype),
+        jnp.eye(int(free_mask.sum()), dtype=dtype),
+        jnp.asarray(free, dtype),
+        n_views,
+        gammas,
+    )
+    p0 = jnp.zeros(int(free_mask.sum()), dtype)
+    return p0, args, marker
 
 
 def calibrate_rig(
@@ -343,86 +446,10 @@ def calibrate_rig(
 
     **Returns:** a `RigCalibration`.
     """
-    target = as_float_array(target, "target", (3,))
-    if target.ndim != 2:
-        raise ValueError(f"target: expected shape (N, 3), got {target.shape}")
-    # optimistix's Levenberg-Marquardt needs one dtype throughout: float64 whenever x64 is on
-    dtype = jnp.result_type(float)
-    target = target.astype(dtype)
-    gammas = as_float_array(gammas, "gammas", (len(np.atleast_1d(np.asarray(gammas))),))
-    gammas = gammas.astype(dtype).reshape(-1)
-    n_views = gammas.shape[0]
-    if len(marker_sets) != n_views:
-        raise ValueError(
-            f"marker_sets, gammas: expected one marker set per angle, got {len(marker_sets)} "
-            f"and {n_views}"
-        )
-    if n_views < 2:
-        raise ValueError(f"gammas: need at least 2 views, got {n_views}")
-    if marker_ids is not None and len(marker_ids) != n_views:
-        raise ValueError(f"marker_ids: expected {n_views} index arrays, got {len(marker_ids)}")
-    xs, Xs, views, markers = [], [], [], []
-    for i, pts in enumerate(marker_sets):
-        pts = np.asarray(as_float_array(pts, f"marker_sets[{i}]", (2,)), dtype=np.float64)
-        if pts.ndim != 2:
-            raise ValueError(f"marker_sets[{i}]: expected shape (n, 2), got {pts.shape}")
-        if marker_ids is None:
-            ids = np.arange(target.shape[0])
-            if len(pts) != target.shape[0]:
-                raise ValueError(
-                    f"marker_sets[{i}]: without marker_ids every view must list all "
-                    f"{target.shape[0]} markers, got {len(pts)}"
-                )
-        else:
-            ids = np.asarray(marker_ids[i], dtype=np.int64).reshape(-1)
-            if ids.shape[0] != pts.shape[0]:
-                raise ValueError(
-                    f"marker_ids[{i}]: expected {pts.shape[0]} indices, got {ids.shape[0]}"
-                )
-            if ids.size and (ids.min() < 0 or ids.max() >= target.shape[0]):
-                raise ValueError(f"marker_ids[{i}]: indices must lie in [0, {target.shape[0]})")
-        xs.append(pts)
-        Xs.append(np.asarray(target)[ids])
-        views.append(np.full(len(ids), i))
-        markers.append(ids)
-    x = jnp.asarray(np.concatenate(xs), dtype)
-    X = jnp.asarray(np.concatenate(Xs), dtype)
-    view = jnp.asarray(np.concatenate(views))
-    marker = jnp.asarray(np.concatenate(markers))
-    g = np.asarray(gammas, dtype=np.float64)
-    if rig0 is None:
-        Ps = []
-        for i in range(n_views):
-            if len(xs[i]) < 6:
-                raise ValueError(
-                    f"marker_sets[{i}]: {len(xs[i])} markers; without rig0 every view needs >= 6"
-                )
-            Ps.append(np.asarray(dlt(Xs[i], xs[i])))
-        rig0 = _initial_rig(np.stack(Ps), g)
-    start_rig = np.asarray(_rig_to_vector(rig0), dtype=np.float64)
-    start = np.concatenate([start_rig, np.zeros(n_views - 1)])
-    scales = np.ones(len(start))
-    free_mask = np.ones(13 + n_views - 1, dtype=bool)
-    if not fit_axis:
-        free_mask[9:11] = False
-    if not fit_axis_offset:
-        free_mask[11:13] = False
-    if not fit_angle_offsets:
-        free_mask[13:] = False
-    free = np.eye(len(free_mask))[:, free_mask]
-    args = (
-        X,
-        x,
-        view,
-        jnp.asarray(start, dtype),
-        jnp.asarray(scales, dtype),
-        jnp.asarray(free, dtype),
-        n_views,
-        gammas,
+    p0, args, marker = _rig_problem(
+        marker_sets, gammas, target, rig0, marker_ids, fit_axis, fit_axis_offset, fit_angle_offsets
     )
-    double = dtype == jnp.float64
-    tol = 1e-10 if double else 1e-5
-    p0 = jnp.zeros(int(free_mask.sum()), dtype)
+    tol = 1e-10 if p0.dtype == jnp.float64 else 1e-5
     return _solve(
         p0,
         args,
