@@ -160,3 +160,19 @@ def test_gdxray_crop_threat_keeps_the_crops_attenuation_and_size(gdxray_root):
     assert float(rig.gain) * np.percentile(L[L > 0.04], 50) == pytest.approx(
         np.percentile(atten[atten > 0.04], 50), rel=0.15
     )
+
+
+def test_make_bag_with_gdxray_textures(gdxray_root, monkeypatch):
+    monkeypatch.setenv("XRAYJAX_GDXRAY", str(gdxray_root))
+    scene = sim.make_bag(jax.random.key(5), threat="razor_blade", n_clutter=2, textures="gdxray")
+    assert scene.threat.texture.shape[1:] == (147, 287)
+    poly = sim.material_index("polycarbonate")
+    real = [
+        t
+        for g in scene.groups
+        if isinstance(g, sim.Slabs)
+        for t, m, d in zip(g.texture, g.material, g.density, strict=True)
+        if int(m) == poly and float(d) != 0
+    ]
+    assert len(real) >= 4
+    assert all(float(jnp.max(t)) > 0 for t in real)

@@ -411,6 +411,26 @@ _CLUTTER = (
 )
 
 
+def _real_patches(rng, packer, objs, root, n, rig):
+    """Thin slabs whose attenuation is cut from real baggage scenes (items, zips, folds)."""
+    from ._materials import material_mu
+    from ._patches import SCENE_MM_PER_PIXEL, gdxray_patches
+
+    thickness = 2.0
+    mu = material_mu("polycarbonate", float(rig.energy_kev))
+    for patch in gdxray_patches(root, rng, n):
+        half = np.array([patch.shape[1], patch.shape[0]], float) * SCENE_MM_PER_PIXEL / 2
+        c = packer.place(float(np.linalg.norm(half)) * 0.6)
+        R = _frame_from_normal(rng.normal(0, 0.3, 3) + np.array([0, 1.0, 0]), 0.0)
+        R = R @ _rz(rng.choice([0.0, np.pi / 2, np.pi, 1.5 * np.pi]) + rng.normal(0, 0.2))
+        fill = patch / (float(rig.gain) * mu * thickness)
+        objs.append(
+            _slab(
+                c, half, thickness, _standard(fill, _LARGE), "polycarbonate", angles_from_matrix(R)
+            )
+        )
+
+
 def _threat_slab(kind, rng, source, rig, gdxray_root):
     if source == "gdxray":
         paths = gdxray_crop_paths(gdxray_root, kind)
@@ -482,8 +502,10 @@ def make_bag(
     - `n_clutter`: number of clutter items (default `10 + 16 * difficulty`).
     - `difficulty`: in [0, 1].
     - `rig`: the rig real-crop attenuation is calibrated to (default `Rig()`).
-    - `textures`: "procedural", "gdxray" (threat from real training crops read from
-      `$XRAYJAX_GDXRAY`), or "auto" (gdxray when that folder exists).
+    - `textures`: "procedural", "gdxray" (threat from real training crops and part of the
+      clutter from real baggage scenes, away from their threats, read from `$XRAYJAX_GDXRAY`
+      at run time), or "auto" (gdxray when that folder exists). Images rendered from
+      "gdxray" bags contain GDXray-derived pixels: do not redistribute them.
 
     **Returns:** a `Scene`.
     """
@@ -529,6 +551,8 @@ def make_bag(
         packer.spheres.append((center, float(np.linalg.norm(th_half)) * 0.6))
         if rng.random() < difficulty:  # a dense item right next to the threat
             _electronics(rng, packer, objs, near=center)
+    if source == "gdxray":
+        _real_patches(rng, packer, objs, gdxray_root, int(round(4 + 4 * difficulty)), rig)
     funcs, weights = zip(*_CLUTTER, strict=True)
     p = np.asarray(weights) / np.sum(weights)
     for _ in range(n_clutter):

@@ -46,7 +46,7 @@ class Rig(eqx.Module):
     offset_mm: Float[Array, "2"] = eqx.field(converter=jnp.asarray, default=(0.0, 0.0))
     energy_kev: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=60.0)
     white: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=250.0)
-    black: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=8.0)
+    black: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=14.0)
     gain: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=1.0)
     photons: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=80000.0)
     blur_mm: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=0.6)
