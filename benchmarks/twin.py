@@ -5,9 +5,10 @@ default binning (552 x 672) and one view at the detector's full 2208 x 2688 pixe
 same line integrals with the NumPy implementation (`xrayjax.sim._reference`, same windows,
 float64) on a few views, timing both in the same run. Prints compile time, warm medians and
 ratios. `--small` renders fewer, smaller views. `--realism` also compares default bags with
-the GDXray baggage scenes of `$XRAYJAX_GDXRAY` (figure to outputs/, never committed).
+the GDXray baggage scenes of `$XRAYJAX_GDXRAY` (figure to outputs/, never committed);
+`--figure` writes docs/twin_sequence.png (twin images only).
 
-    python benchmarks/twin.py [--small] [--realism]
+    python benchmarks/twin.py [--small] [--realism] [--figure]
 """
 
 import argparse
@@ -200,11 +201,50 @@ def _figure(real, twin, groups):
     print(f"figure: {out} (contains GDXray images: never commit it)")
 
 
+def figure(path: str = "docs/twin_sequence.png") -> None:
+    """A twin sequence with good and bad poses of the threat (procedural textures only)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rig = sim.Rig()
+    scene = sim.make_bag(jax.random.key(11), threat="handgun", textures="procedural")
+    degrees = np.arange(0.0, 360.0, 10.0)
+    vis = np.array([float(sim.visibility(scene, rig, np.deg2rad(d))) for d in degrees])
+    picks = [int(np.argmax(vis)), int(np.argmin(vis)), int(np.argmin(np.abs(vis - 0.75)))]
+    gammas = jnp.asarray(np.deg2rad(degrees[picks]))
+    images, boxes, _ = sim.sequence(scene, rig, gammas, jax.random.key(3))
+    fig = plt.figure(figsize=(14, 7.2))
+    for i, label in enumerate(("good pose", "bad pose (edge-on)", "intermediate")):
+        ax = fig.add_subplot(2, 3, i + 1)
+        ax.imshow(np.asarray(images[i]), cmap="gray", vmin=0, vmax=255)
+        x1, y1, x2, y2 = np.asarray(boxes[i])
+        ax.add_patch(plt.Rectangle((x1, y1), x2 - x1, y2 - y1, fill=False, color="red", lw=1.5))
+        ax.set_title(
+            f"{label}: gamma = {degrees[picks[i]]:.0f} deg, visibility {vis[picks[i]]:.2f}"
+        )
+        ax.axis("off")
+    ax = fig.add_subplot(2, 1, 2)
+    ax.plot(degrees, vis, marker="o")
+    ax.set_xlabel("stage angle gamma (degrees)")
+    ax.set_ylabel("visibility of the handgun")
+    ax.set_title("projected area relative to face-on (digital twin, procedural textures)")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=72)
+    print(f"figure: {path}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--small", action="store_true", help="fewer, smaller views")
     parser.add_argument("--realism", action="store_true", help="compare with GDXray scenes")
+    parser.add_argument("--figure", action="store_true", help="write docs/twin_sequence.png")
     args = parser.parse_args()
+    if args.figure:
+        figure()
+        return
     benchmark(args.small)
     if args.realism:
         realism(3 if args.small else 6)
