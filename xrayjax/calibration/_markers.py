@@ -35,12 +35,50 @@ def noise_sigma(image: Real[ArrayLike, "h w"]) -> float:
     return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
 
 
-def _window_centroid(contrast, labels, k, cols, rows, area, rounds=3):
-    # Contrast-weighted centroid in a circular window around the marker, re-centred a few
-    # times: a window symmetric about the centre truncates the blob symmetrically (no bias).
-    # The window's edge pixels count by their covered fraction; the level of a surrounding
-    # ring is subtracted; pixels of other markers are left out.
-    h, w = contrast.shape
+def _round(rows, cols, max_elongation):
+    # ratio of the principal axes of the pixel set's second moments
+    if len(rows) < 2:
+        return True
+    evals = np.linalg.eigvalsh(np.cov(np.stack([cols, rows]).astype(np.float64)))
+    return bool(evals[0] > 0 and np.sqrt(evals[-1] / evals[0]) <= max_elongation)
+
+
+def _ring_background(dx, dy, values):
+    # Background model fitted to the ring around a marker: a plane gives the direction u of
+    # the steepest change, then `1, u, v, u^2, u^3` (v across it) is fitted by least squares,
+    # once more without the outliers (a neighbour's halo). The cubic along u follows the
+    # curved profile of a frame edge or a tube's limb under the marker; a plane cannot.
+    # Returns a function of (dx, dy).
+    A = np.stack([np.ones_like(dx), dx, dy], axis=1).astype(np.float64)
+    plane, *_ = np.linalg.lstsq(A, values, rcond=None)
+    theta = np.arctan2(plane[2], plane[1])
+    c, s = np.cos(theta), np.sin(theta)
+
+    def basis(x, y):
+        u, v = c * x + s * y, -s * x + c * y
+        return np.stack([np.ones_like(u), u, v, u**2, u**3], axis=-1)
+
+    B = basis(dx, dy)
+    keep = np.ones(len(values), dtype=bool)
+    coef = np.zeros(B.shape[1])
+    for _ in range(2):
+        if keep.sum() < 2 * B.shape[1]:
+            break
+        coef, *_ = np.linalg.lstsq(B[keep], values[keep], rcond=None)
+        r = values - B @ coef
+        mad = np.median(np.abs(r[keep] - np.median(r[keep]))) + 1e-12
+        keep = np.abs(r) <= 3.0 * 1.4826 * mad
+    return lambda x, y: basis(x, y) @ coef
+
+
+def _window_centroid(signal, labels, k, cols, rows, area, rounds=3):
+    # Background-subtracted, intensity-weighted centroid in a circular window around the
+    # marker, re-centred a few times: a window symmetric about the centre truncates the blob
+    # symmetrically (no bias). The background is fitted to a surrounding ring
+    # (`_ring_background`), so an intensity gradient under the marker does not pull the
+    # centre. Edge pixels of the window count by their covered fraction; pixels of other
+    # markers are left out.
+    h, w = signal.shape
     radius = np.sqrt(area / np.pi) + 2.0
     cx, cy = cols.mean(), rows.mean()
     for _ in range(rounds):
@@ -51,11 +89,15 @@ def _window_centroid(contrast, labels, k, cols, rows, area, rounds=3):
         dist = np.hypot(xx - cx, yy - cy)
         lab = labels[ya:yb, xa:xb]
         free = (lab == 0) | (lab == k)
-        patch = contrast[ya:yb, xa:xb]
+        patch = signal[ya:yb, xa:xb]
         ring = free & (dist > radius + 1.0) & (dist <= r_out)
-        level = float(np.median(patch[ring])) if ring.any() else 0.0
+        if ring.sum() >= 12:
+            model = _ring_background(xx[ring] - cx, yy[ring] - cy, patch[ring])
+            background = model(xx - cx, yy - cy)
+        else:
+            background = np.full_like(patch, np.median(patch[ring]) if ring.any() else 0.0)
         cover = np.clip(radius + 0.5 - dist, 0.0, 1.0) * free
-        weights = cover * np.maximum(patch - level, 0.0)
+        weights = cover * np.maximum(patch - background, 0.0)
         total = weights.sum()
         if not total > 0:
             return None
@@ -71,7 +113,7 @@ def detect_markers(
     max_area: float = 2000.0,
     min_contrast: float = 0.05,
     threshold: float | None = None,
-    max_elongation: float = 2.0,
+    max_elongation: float = 1.5,
     exclude_border: bool = True,
     background_size: int | None = None,
 ) -> tuple[Float[np.ndarray, "n 2"], Float[np.ndarray, " n"]]:
@@ -88,9 +130,12 @@ def detect_markers(
     their area lies in `[min_area, max_area]` pixels, their peak contrast is at least
     `min_contrast`, their elongation (major over minor axis of the second moments) is at
     most `max_elongation` and (with `exclude_border`) they do not touch the image border.
-    The centre is the contrast-weighted centroid in a circular window (the component's
-    equivalent radius plus two pixels), re-centred three times so that the window is
-    symmetric about the marker, after subtracting the contrast level of a surrounding ring.
+    The centre is the intensity-weighted centroid in a circular window (the core's equivalent
+    radius plus two pixels), re-centred three times so that the window is symmetric about the
+    marker, after subtracting a background fitted (with outlier rejection) to a surrounding
+    ring: a cubic along the direction of steepest change, linear across it, so that a marker
+    on an intensity gradient or a frame's edge is not pulled sideways.
+    Touching markers merge into one elongated core, which `max_elongation` rejects.
 
     **Arguments:**
 
@@ -133,7 +178,6 @@ def detect_markers(
     background = background.astype(np.float64)
     scale = np.maximum(background, 0.05 * top) if top > 0 else np.ones_like(background)
     sign = -1.0 if polarity == "dark" else 1.0
-    contrast = sign * (image - background) / scale
     contrast_smooth = sign * (smooth.astype(np.float64) - background) / scale
     # 8-bit images of smooth scenes can have a zero difference MAD: floor sigma at the
     # quantisation noise of one grey level (1/sqrt(12) of a step).
@@ -145,25 +189,32 @@ def detect_markers(
     mask = (contrast_smooth > threshold).astype(np.uint8)
     count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     h, w = image.shape
-    # Each component is re-segmented at half its peak contrast: the cores are the markers
-    # (a marker touching a faint band or a neighbour through the low threshold comes apart).
+    # Each component is re-segmented at half its peak contrast: the cores are the markers (a
+    # marker touching a neighbour through the low threshold comes apart). A core that is not
+    # round (a marker on a dark band, two touching markers) is split again at a higher level
+    # of its own peak, up to 90%, before it is given up.
     cores = np.zeros((h, w), dtype=np.int32)
     peaks = []
     for k in range(1, count):
         x0, y0, bw, bh, _ = stats[k]
-        region = labels[y0 : y0 + bh, x0 : x0 + bw] == k
         values = contrast_smooth[y0 : y0 + bh, x0 : x0 + bw]
-        peak = float(values[region].max())
-        if peak < min_contrast:
-            continue
-        n_core, core_labels = cv2.connectedComponents(
-            (region & (values > 0.5 * peak)).astype(np.uint8), connectivity=8
-        )
-        for c in range(1, n_core):
-            sub = core_labels == c
-            rows, cols = np.nonzero(sub)
-            peaks.append((float(values[sub].max()), rows + y0, cols + x0))
-            cores[y0 : y0 + bh, x0 : x0 + bw][sub] = len(peaks)
+        pending = [(labels[y0 : y0 + bh, x0 : x0 + bw] == k, 0.5)]
+        while pending:
+            region, level = pending.pop()
+            peak = float(values[region].max())
+            if peak < min_contrast:
+                continue
+            n_core, core_labels = cv2.connectedComponents(
+                (region & (values > level * peak)).astype(np.uint8), connectivity=8
+            )
+            for c in range(1, n_core):
+                sub = core_labels == c
+                rows, cols = np.nonzero(sub)
+                if level < 0.85 and not _round(rows, cols, max_elongation):
+                    pending.append((sub, level + 0.1))
+                    continue
+                peaks.append((float(values[sub].max()), rows + y0, cols + x0))
+                cores[y0 : y0 + bh, x0 : x0 + bw][sub] = len(peaks)
     centres, quality = [], []
     for k, (peak, rows, cols) in enumerate(peaks, start=1):
         area = len(rows)
@@ -173,11 +224,9 @@ def detect_markers(
             rows.min() == 0 or cols.min() == 0 or rows.max() == h - 1 or cols.max() == w - 1
         ):
             continue
-        if area > 1:
-            evals = np.linalg.eigvalsh(np.cov(np.stack([cols, rows]).astype(np.float64)))
-            if evals[0] <= 0 or np.sqrt(evals[-1] / evals[0]) > max_elongation:
-                continue
-        centre = _window_centroid(contrast, cores, k, cols, rows, area)
+        if not _round(rows, cols, max_elongation):
+            continue
+        centre = _window_centroid(sign * image, cores, k, cols, rows, area)
         if centre is None:
             continue
         centres.append(centre)

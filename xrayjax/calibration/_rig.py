@@ -284,10 +284,12 @@ def _initial_rig(Ps: np.ndarray, gammas: np.ndarray) -> StageRig:
     f = 0.5 * (K[0, 0] + K[1, 1])
     axes = []
     for i in range(1, len(Rs)):
+        # the relative rotation turns by the stage-angle difference wrapped to (-pi, pi];
+        # near a half turn its axis direction is ambiguous, so such views are not used
+        dg = (gammas[i] - gammas[0] + np.pi) % (2 * np.pi) - np.pi
         w = _vector_from_rotation(Rs[i] @ Rs[0].T)
-        dg = gammas[i] - gammas[0]
-        if abs(dg) > 1e-3 and np.linalg.norm(w) > 1e-3:
-            axes.append(w / np.linalg.norm(w) * np.sign(np.linalg.norm(w) * np.sign(dg)))
+        if 1e-3 < abs(dg) < np.pi - 0.3 and np.linalg.norm(w) > 1e-3:
+            axes.append(w / np.linalg.norm(w) * np.sign(dg))
     if not axes:
         raise ValueError("gammas: need at least two views at different stage angles")
     a_src = np.mean(axes, axis=0)
