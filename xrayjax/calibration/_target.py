@@ -13,15 +13,25 @@ from ._dlt import dlt, project_points
 from ._markers import detect_markers
 from ._matching import match_markers
 
-_POINT_KEYS = ("markers", "balls", "points", "positions", "centers", "centres", "X")
+_POINT_KEYS = (
+    "markers",
+    "positions_mm",
+    "positions",
+    "balls",
+    "points",
+    "centers",
+    "centres",
+    "X",
+)
 _POSITION_KEYS = ("position", "center", "centre", "xyz", "X")
 
 
 def load_target(path: str | pathlib.Path) -> tuple[Float[np.ndarray, "n 3"], dict]:
     """Read a calibration object: the 3D marker positions and the rest of its definition.
 
-    The JSON file holds the markers under one of the keys `markers`, `balls`, `points`,
-    `positions`, `centers` (or `X`), as `[x, y, z]` lists or as objects with a `position`
+    The JSON file holds the markers under one of the keys `markers`, `positions_mm` (the
+    digital twin's `calib_data/ball_target.json`), `positions`, `balls`, `points`, `centers`
+    (or `X`), as `[x, y, z]` lists or as objects with a `position`
     (`center`, `xyz`) entry; other keys (units, marker radius, polarity, a nominal rig...)
     are returned as they are.
 

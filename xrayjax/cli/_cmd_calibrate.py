@@ -45,10 +45,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="per-view refinement loss (default huber)",
     )
     parser.add_argument(
-        "--min-area", type=float, default=4.0, help="smallest marker area in pixels"
+        "--min-area",
+        type=float,
+        default=None,
+        help="smallest marker area in pixels (default: from the target's ball_radius_mm and the "
+        "nominal rig, else 4)",
     )
     parser.add_argument(
-        "--max-area", type=float, default=2000.0, help="largest marker area in pixels"
+        "--max-area",
+        type=float,
+        default=None,
+        help="largest marker area in pixels (default: from the target's ball_radius_mm and the "
+        "nominal rig, else 2000)",
+    )
+    parser.add_argument(
+        "--loss-scale",
+        type=float,
+        default=0.5,
+        help="robust loss scale in pixels; matches beyond 3x it are left out of the joint fit",
     )
     parser.add_argument(
         "--max-rms", type=float, default=1.0, help="a view or rig fit above this RMS (pixels) fails"
@@ -134,24 +148,37 @@ def run(args: argparse.Namespace) -> int:
     rig0, source = _nominal_rig(args, definition)
     print(f"target {args.target}: {len(X)} markers; {len(images)} views; nominal rig: {source}")
     nominal = [np.asarray(rig0.projection(g)) for g in gammas]
+    min_area, max_area = 4.0, 2000.0
+    radius_mm = definition.get("ball_radius_mm", definition.get("marker_radius_mm"))
+    if radius_mm is not None:
+        # expected image radius at the axis distance: r f / z; accept 0.3x to 1.5x of it
+        r_px = float(radius_mm) * float(rig0.f) / abs(float(rig0.translation[2]))
+        min_area, max_area = max(4.0, np.pi * (0.3 * r_px) ** 2), np.pi * (1.5 * r_px) ** 2
+    min_area = args.min_area if args.min_area is not None else min_area
+    max_area = args.max_area if args.max_area is not None else max_area
     sets, ids = markers_from_images(
         images,
         X,
         nominal,
         max_distance=args.max_distance,
         polarity=polarity,
-        min_area=args.min_area,
-        max_area=args.max_area,
+        min_area=float(min_area),
+        max_area=float(max_area),
     )
     per_view, per_view_rms, ok = [], [], True
     for i, (x, idx) in enumerate(zip(sets, ids, strict=True)):
         if len(idx) < 6:
             print(f"view {i}: only {len(idx)} markers matched (need 6)")
             return 1
-        fit = refine_projection(dlt(X[idx], x), X[idx], x, args.loss, max_rms=args.max_rms)
+        fit = refine_projection(
+            dlt(X[idx], x), X[idx], x, args.loss, loss_scale=args.loss_scale, max_rms=args.max_rms
+        )
         per_view.append(np.asarray(fit.P))
         per_view_rms.append(float(fit.inlier_rms))
         ok &= bool(fit.success)
+        # the joint fit uses the inliers of the view's robust fit
+        keep = np.asarray(fit.inliers)
+        sets[i], ids[i] = x[keep], idx[keep]
     rig_fit = calibrate_rig(sets, gammas, X, rig0=rig0, marker_ids=ids, max_rms=args.max_rms)
     ok &= bool(rig_fit.success)
     out = pathlib.Path(args.out)
