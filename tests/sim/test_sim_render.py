@@ -374,6 +374,12 @@ def test_bad_inputs_raise_clear_errors():
         sim.line_integrals(scene, RIG, jnp.zeros(2))
     with pytest.raises(ValueError, match="binning"):
         sim.Rig(binning=0)
+    with pytest.raises(ValueError, match="energy_kev"):
+        sim.Rig(energy_kev=5.0)
+    with pytest.raises(ValueError, match="source_object_mm"):
+        sim.Rig(source_object_mm=1200.0)
+    with pytest.raises(ValueError, match="pixel_mm"):
+        sim.Rig(pixel_mm=-0.1)
     with pytest.raises(ValueError, match="material"):
         sim.sphere((0.0, 0.0, 0.0), 1.0, "unobtainium")
     with pytest.raises(ValueError, match="center"):

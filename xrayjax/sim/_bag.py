@@ -72,7 +72,8 @@ def _random_rotation(rng):
 def _frame_from_normal(normal, spin):
     """Rotation whose local z axis is `normal`, spun by `spin` about it."""
     n = np.asarray(normal, float)
-    n = n / np.linalg.norm(n)
+    length = np.linalg.norm(n)
+    n = n / length if length > 1e-9 else np.array([0.0, 0.0, 1.0])
     helper = np.array([0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
     x = np.cross(helper, n)
     x /= np.linalg.norm(x)
@@ -321,7 +322,7 @@ def _book(rng, packer, objs):
 
 def _contents(rng, objs, half, difficulty):
     """Clothes filling the bag: a low-density bulk and thin layers of folded fabric."""
-    objs.append(rounded_box((0, 0, 0), np.asarray(half), "cellulose", density=0.08))
+    objs.append(rounded_box((0, 0, 0), np.asarray(half), "cellulose", density=0.06))
     n_layers = int(round(2 + 2 * difficulty))
     for k in range(n_layers):
         y = (k + 0.5) / n_layers * 2 * half[1] - half[1]
@@ -398,7 +399,7 @@ def _bag_shell(rng, objs, half):
 
 
 _CLUTTER = (
-    (_electronics, 3.0),
+    (_electronics, 2.5),
     (_bottle, 1.0),
     (_cable, 2.0),
     (_spring, 0.5),

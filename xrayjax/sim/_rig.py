@@ -1,6 +1,7 @@
 """The rig: point source, flat-panel detector and rotation stage of the digital twin."""
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
@@ -46,7 +47,7 @@ class Rig(eqx.Module):
     offset_mm: Float[Array, "2"] = eqx.field(converter=jnp.asarray, default=(0.0, 0.0))
     energy_kev: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=60.0)
     white: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=250.0)
-    black: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=14.0)
+    black: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=8.0)
     gain: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=1.0)
     photons: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=80000.0)
     blur_mm: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=0.6)
@@ -67,6 +68,31 @@ class Rig(eqx.Module):
             )
         if jnp.shape(self.offset_mm) != (2,):
             raise ValueError(f"offset_mm: expected shape (2,), got {jnp.shape(self.offset_mm)}")
+        values = {
+            name: getattr(self, name)
+            for name in (
+                "source_detector_mm",
+                "source_object_mm",
+                "pixel_mm",
+                "energy_kev",
+                "photons",
+                "gain",
+            )
+        }
+        if any(isinstance(v, jax.core.Tracer) for v in values.values()):
+            return  # built inside a transformation: checked where it was concrete
+        for name, value in values.items():
+            if jnp.shape(value) != () or not bool(jnp.isfinite(value)) or not float(value) > 0:
+                raise ValueError(f"{name}: expected a positive finite scalar, got {value}")
+        if not float(self.source_object_mm) < float(self.source_detector_mm):
+            raise ValueError(
+                "source_object_mm: expected the stage axis between source and detector "
+                f"({float(self.source_object_mm)} >= {float(self.source_detector_mm)} mm)"
+            )
+        if not 10.0 <= float(self.energy_kev) <= 200.0:
+            raise ValueError(
+                f"energy_kev: expected a value in [10, 200] keV, got {self.energy_kev}"
+            )
 
     @property
     def image_shape(self) -> tuple[int, int]:
