@@ -14,7 +14,12 @@ import argparse
 import os
 import time
 
-import jax
+# One BLAS thread: on a 2-core machine, idle-spinning OpenBLAS threads (after NumPy/scipy
+# linear algebra) slow down XLA's CPU thread pool by up to 10x and make timings meaningless.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
@@ -77,7 +82,7 @@ def main():
     # problem from the same (DLT) start
     p0, args, _ = _rig_problem(xs, gammas, X, None, None, True, True, True)
     args = _preconditioned(p0, args)
-    solver = optx.LevenbergMarquardt(rtol=1e-10, atol=1e-10, linear_solver=NORMAL_CHOLESKY)
+    solver = optx.LevenbergMarquardt(rtol=1e-8, atol=1e-8, linear_solver=NORMAL_CHOLESKY)
 
     @eqx.filter_jit
     def lm_only(p0, args):

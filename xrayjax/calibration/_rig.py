@@ -409,12 +409,12 @@ def _rig_problem(
 
 
 def calibrate_rig(
-    marker_sets: Sequence[Float[ArrayLike, "n 2"]],
+    marker_sets: Sequence[Float[ArrayLike, "_ 2"]],
     gammas: Float[ArrayLike, " V"],
     target: Float[ArrayLike, "N 3"],
     rig0: StageRig | None = None,
     *,
-    marker_ids: Sequence[Int[ArrayLike, " n"]] | None = None,
+    marker_ids: Sequence[Int[ArrayLike, " _"]] | None = None,
     fit_axis: bool = True,
     fit_axis_offset: bool = True,
     fit_angle_offsets: bool = True,
@@ -444,14 +444,16 @@ def calibrate_rig(
     - `fit_axis`, `fit_axis_offset`, `fit_angle_offsets`: free the axis direction, its
       position and the per-view angle offsets (else they stay at `rig0`'s values / zero).
     - `max_rms`: fits with a larger RMS error (pixels) are not a success.
-    - `rtol`, `atol`, `max_steps`: solver settings (default tolerances 1e-10 in float64).
+    - `rtol`, `atol`, `max_steps`: solver settings (default tolerances 1e-8 in float64 on
+      the whitened parameters, where one unit moves the residuals by about one pixel: the RMS
+      is then converged to about 1e-14 px).
 
     **Returns:** a `RigCalibration`.
     """
     p0, args, marker = _rig_problem(
         marker_sets, gammas, target, rig0, marker_ids, fit_axis, fit_axis_offset, fit_angle_offsets
     )
-    tol = 1e-10 if p0.dtype == jnp.float64 else 1e-5
+    tol = 1e-8 if p0.dtype == jnp.float64 else 1e-5
     return _solve(
         p0,
         args,

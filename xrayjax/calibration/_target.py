@@ -76,7 +76,7 @@ def load_target(path: str | pathlib.Path) -> tuple[Float[np.ndarray, "n 3"], dic
 
 
 def markers_from_images(
-    images: Sequence[Real[ArrayLike, "h w"]],
+    images: Sequence[Real[ArrayLike, "_ _"]],
     target: Float[ArrayLike, "n 3"],
     projections: Sequence[Float[ArrayLike, "3 4"]],
     *,
@@ -84,7 +84,7 @@ def markers_from_images(
     iterations: int = 3,
     polarity: str = "dark",
     **detect_options,
-) -> tuple[list[Float[np.ndarray, "k 2"]], list[Int[np.ndarray, " k"]]]:
+) -> tuple[list[Float[np.ndarray, "_ 2"]], list[Int[np.ndarray, " _"]]]:
     """Detect the markers of each image and match them to the target through a nominal
     projection matrix per view (`detect_markers`, then `match_markers` with `iterations`
     rounds, the later ones with the view's own DLT estimate).
@@ -108,8 +108,8 @@ def markers_from_images(
 
 
 def view_projections(
-    marker_sets: Sequence[Float[ArrayLike, "k 2"]],
-    marker_ids: Sequence[Int[ArrayLike, " k"]],
+    marker_sets: Sequence[Float[ArrayLike, "_ 2"]],
+    marker_ids: Sequence[Int[ArrayLike, " _"]],
     target: Float[ArrayLike, "n 3"],
 ) -> list[np.ndarray]:
     """Per-view `dlt` estimates from matched markers (helper for starting values)."""
