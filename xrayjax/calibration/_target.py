@@ -9,7 +9,7 @@ import numpy as np
 from jaxtyping import Float, Int, Real
 from numpy.typing import ArrayLike
 
-from ._dlt import dlt, project_points
+from ._dlt import project_points
 from ._markers import detect_markers
 from ._matching import match_markers
 
@@ -105,19 +105,6 @@ def markers_from_images(
         sets.append(centres[det])
         ids.append(idx)
     return sets, ids
-
-
-def view_projections(
-    marker_sets: Sequence[Float[ArrayLike, "_ 2"]],
-    marker_ids: Sequence[Int[ArrayLike, " _"]],
-    target: Float[ArrayLike, "n 3"],
-) -> list[np.ndarray]:
-    """Per-view `dlt` estimates from matched markers (helper for starting values)."""
-    target = np.asarray(target, dtype=np.float64)
-    out = []
-    for x, idx in zip(marker_sets, marker_ids, strict=True):
-        out.append(np.asarray(dlt(target[np.asarray(idx)], np.asarray(x))))
-    return out
 
 
 def reprojection_rms(
