@@ -52,9 +52,11 @@ def benchmark(small: bool) -> None:
     compile_s = time.perf_counter() - t
     _, per_view = _timed(lambda: sim.render(scene, rig, 0.1, jax.random.key(1)), 5)
     t = time.perf_counter()
+    cpu = time.process_time()
     images, boxes, P = sim.sequence(scene, rig, gammas, jax.random.key(2))
     jax.block_until_ready(images)
     seq_s = time.perf_counter() - t
+    seq_cpu = time.process_time() - cpu
 
     np_times = []
     for g in np.asarray(gammas[:numpy_views]):
@@ -95,6 +97,11 @@ def benchmark(small: bool) -> None:
     )
     print(
         f"\nmax |JAX float32 - NumPy float64| line integral: {err:.2e} (max {reference.max():.1f})"
+    )
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(
+        f"{views}-view sequence used {seq_cpu:.1f} CPU-seconds ({seq_cpu / seq_s:.2f} cores busy "
+        f"on average); 1-minute load average at the end: {load:.1f} on {os.cpu_count()} cores"
     )
     del boxes, P
 
