@@ -52,6 +52,15 @@ def test_linear_projection_is_undistorted_image_exactly(scene):
     assert np.max(np.abs(np.asarray(undistorted) - hyperbolic_np(PARAMS, Hp, X))) > 1.0
 
 
+def test_points_off_the_screen_are_inf_not_nan(scene):
+    model, Hp, _ = scene
+    far = np.array([[400.0, 0.0, 0.0], [10.0, 5.0, 0.0]])  # the first ray misses the screen
+    w = np.asarray(g.project_hyperbolic(model, Hp, far))
+    assert np.all(np.isinf(w[0])) and np.all(np.isfinite(w[1]))
+    grad = jax.grad(lambda X: g.project_hyperbolic(model, Hp, X)[1, 0])(far)
+    assert np.all(np.isfinite(np.asarray(grad)))
+
+
 def test_hyperbolic_is_differentiable_and_jittable(scene):
     model, Hp, X = scene
     J = jax.jit(jax.jacfwd(g.project_hyperbolic, argnums=2))(model, Hp, X[0])

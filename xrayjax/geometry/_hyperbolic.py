@@ -59,15 +59,19 @@ def project_hyperbolic(
     - `Hp`: the manipulator pose `(4, 4)` of the view (object to source frame).
     - `X`: 3D points `(..., 3)` in object coordinates.
 
-    **Returns:** pixel points `(..., 2)` as `(x=column, y=row)`.
+    **Returns:** pixel points `(..., 2)` as `(x=column, y=row)`; `inf` for points whose ray
+    misses the intensifier's screen (`x^2/a^2 + y^2/b^2 >= 1`).
     """
     Xs = _source_frame(jnp.asarray(Hp), jnp.asarray(X))
     xy = model.f * Xs[..., :2] / Xs[..., 2:]
     r2 = (xy[..., 0] / model.a) ** 2 + (xy[..., 1] / model.b) ** 2
-    c = 1 / jnp.sqrt(1 - r2)
+    on_screen = r2 < 1
+    c = 1 / jnp.sqrt(jnp.where(on_screen, 1 - r2, 1.0))
     screen = c[..., None] * xy
     A = model._screen_to_pixel()
-    return jnp.einsum("ij,...j->...i", A[:2], homogeneous(screen))
+    w = jnp.einsum("ij,...j->...i", A[:2], homogeneous(screen))
+    # Rays outside the screen's ellipse (x^2/a^2 + y^2/b^2 >= 1) have no image: inf, not NaN.
+    return jnp.where(on_screen[..., None], w, jnp.inf)
 
 
 def undistort_hyperbolic(
