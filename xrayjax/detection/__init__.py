@@ -23,6 +23,12 @@ from ._pose import (
     estimate_pose as estimate_pose,
     set_distance as set_distance,
 )
+from ._references import (
+    POSE_STATES as POSE_STATES,
+    ReferencePoses as ReferencePoses,
+    pose_state as pose_state,
+    reference_poses as reference_poses,
+)
 from ._segment import segment_object as segment_object
 from ._voting import (
     Modes as Modes,
