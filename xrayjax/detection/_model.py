@@ -59,6 +59,19 @@ class TrainConfig:
     negative_max_side: int | None = 800
     seed: int = 0
 
+    def sift(self, image: Any, mask: Any = None) -> Features:
+        """SIFT features of `image` with these settings (RootSIFT, thresholds, sigma); no
+        keypoint is dropped here.
+        """
+        return sift(
+            image,
+            mask,
+            root=self.root,
+            contrast_threshold=self.contrast_threshold,
+            edge_threshold=self.edge_threshold,
+            sigma=self.sigma,
+        )
+
     def to_json(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["rotations"] = list(self.rotations)
@@ -101,16 +114,8 @@ class AISMModel(eqx.Module):
 
     def sift(self, image: Any, mask: Any = None) -> Features:
         """SIFT features of `image` with this model's settings (small keypoints dropped)."""
-        c = self.config
-        f = sift(
-            image,
-            mask,
-            root=c.root,
-            contrast_threshold=c.contrast_threshold,
-            edge_threshold=c.edge_threshold,
-            sigma=c.sigma,
-        )
-        return f.select(f.scales >= c.min_keypoint_scale)
+        f = self.config.sift(image, mask)
+        return f.select(f.scales >= self.config.min_keypoint_scale)
 
 
 def _box_of(mask: np.ndarray) -> np.ndarray:
@@ -168,13 +173,7 @@ def _training_features(
         obj = max(b[2] - b[0], b[3] - b[1])
         grow = max(3, int(0.04 * obj)) | 1
         near = cv2.dilate(m.astype(np.uint8), np.ones((grow, grow), np.uint8)) > 0
-        f = sift(
-            g,
-            root=config.root,
-            contrast_threshold=config.contrast_threshold,
-            edge_threshold=config.edge_threshold,
-            sigma=config.sigma,
-        )
+        f = config.sift(g)
         if f.n_keypoints:
             col = np.clip(np.round(f.positions[:, 0]).astype(int), 0, g.shape[1] - 1)
             row = np.clip(np.round(f.positions[:, 1]).astype(int), 0, g.shape[0] - 1)
@@ -201,14 +200,7 @@ def _negative_descriptors(negatives: Sequence[Any], config: TrainConfig) -> np.n
                 mask = cv2.resize(
                     mask.astype(np.uint8), small.shape[::-1], interpolation=cv2.INTER_NEAREST
                 )
-        f = sift(
-            small,
-            mask,
-            root=config.root,
-            contrast_threshold=config.contrast_threshold,
-            edge_threshold=config.edge_threshold,
-            sigma=config.sigma,
-        )
+        f = config.sift(small, mask)
         out.append(f.descriptors[f.scales >= config.min_keypoint_scale])
     return np.concatenate(out) if out else np.zeros((0, 128), np.float32)
 
