@@ -217,3 +217,20 @@ def test_make_bag_with_gdxray_textures(gdxray_root, monkeypatch):
     ]
     assert len(real) >= 4
     assert all(float(jnp.max(t)) > 0 for t in real)
+
+
+def test_real_patch_detail_keeps_dense_items_whole_and_fades_at_the_border():
+    from xrayjax.sim._patches import _TAPER_PX, _detail, _taper
+
+    rows, cols = 200, 260
+    y, x = np.mgrid[:rows, :cols].astype(float)
+    fabric = 0.4 + 0.002 * x + 0.3 * np.exp(-(((y - 100) / 150) ** 2))  # slowly varying
+    item = 2.5 * (((x - 130) ** 2 + (y - 100) ** 2) <= 20.0**2)  # a dense 40 px disc
+    detail = _detail(fabric + item)
+    # within the fabric's range over the 61 px disc (|gradient| < 0.0026 px^-1: < 0.16); a
+    # Gaussian background of 12 px would leave about 0.6 of the item's 2.5 at its centre
+    assert detail[100, 130] == pytest.approx(2.5, abs=0.16)  # the item's centre is kept whole
+    assert detail[(np.hypot(x - 130, y - 100) > 60)].max() < 0.16  # the fabric is removed
+    w = _taper(96)
+    assert w[0] == 0.0 and w[-1] == 0.0 and np.all(w[_TAPER_PX : 96 - _TAPER_PX] == 1.0)
+    assert np.allclose(w, w[::-1]) and np.all(np.diff(w[: _TAPER_PX + 1]) > 0)

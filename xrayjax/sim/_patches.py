@@ -11,13 +11,32 @@ SCENE_SERIES = ("B0009", "B0011", "B0014", "B0016", "B0017")
 SCENE_MM_PER_PIXEL = 0.8
 _PATCH = (96, 128)
 _MARGIN = 24  # pixels kept clear around the ground-truth boxes
+# The bag's own fabric and clothes under the items: the local minimum of the attenuation over
+# a disc of this diameter (px, about 49 mm), smoothed; items smaller than it keep their full
+# attenuation (a Gaussian background would hollow out dense items and lose their dark levels).
+_BACKGROUND_PX = 61
+_TAPER_PX = 16  # a patch fades to zero over this many pixels at its border
+
+
+def _detail(atten: np.ndarray) -> np.ndarray:
+    """Attenuation above the bag's fabric and clothes: items and folds kept whole.
+
+    The background is the minimum of `atten` over a disc of `_BACKGROUND_PX`, smoothed by a
+    Gaussian of a quarter of that; the result is softened by a Gaussian of 0.7 px (the 8 x 8
+    block artefacts of the stored images).
+    """
+    import cv2
+
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (_BACKGROUND_PX,) * 2)
+    base = cv2.erode(atten.astype(np.float32), disc)
+    base = cv2.GaussianBlur(base, (0, 0), _BACKGROUND_PX / 4).astype(float)
+    detail = np.clip(atten - np.minimum(base, atten), 0.0, None)
+    return cv2.GaussianBlur(detail.astype(np.float32), (0, 0), 0.7).astype(float)
 
 
 @functools.cache
 def _scenes(root: str):
     """Detail attenuation of each scene (display units) and the pixels a patch may cover."""
-    import cv2
-
     from xrayjax.data import GDXray
 
     from ._realism import bag_mask
@@ -33,11 +52,7 @@ def _scenes(root: str):
         for k in numbers:
             image = data.load_image(series, k)
             atten = -np.log(np.clip(image.astype(float), 1.0, 255.0) / 255.0)
-            # remove the slowly varying bag fabric and clothes: keep items and folds
-            smooth = cv2.GaussianBlur(atten.astype(np.float32), (0, 0), 12.0).astype(float)
-            detail = np.clip(atten - np.minimum(smooth, atten), 0.0, None)
-            # soften the 8 x 8 block artefacts of the stored images
-            detail = cv2.GaussianBlur(detail.astype(np.float32), (0, 0), 0.7).astype(float)
+            detail = _detail(atten)
             allowed = bag_mask(image)
             for box in truth.get(k, np.zeros((0, 4))):
                 x1, y1, x2, y2 = (int(round(v)) for v in box)
@@ -52,8 +67,10 @@ def gdxray_patches(root: str | pathlib.Path, rng: np.random.Generator, n: int) -
     """`n` clutter textures (display-unit attenuation, `(96, 128)`) from real baggage scenes.
 
     Patches lie inside the bag region of GDXray scenes with ground truth, at least 24 px
-    away from the threat's box, and hold structure (items, zips, cables, folds); the smooth
-    part of the bag's attenuation is removed first (a Gaussian of 12 px).
+    away from the threat's box, and hold structure (items, zips, cables, folds). The bag's
+    fabric under the items is removed first (the local minimum of the attenuation over a
+    61 px disc, smoothed), so dense items keep their full attenuation; each patch fades to
+    zero over 16 px at its border (no straight cut edges).
 
     **Returns:** a list of `(96, 128)` arrays (empty when no scene is found).
     """
@@ -77,5 +94,12 @@ def gdxray_patches(root: str | pathlib.Path, rng: np.random.Generator, n: int) -
             continue
         if rng.random() < 0.5:
             patch = patch[:, ::-1]
-        patches.append(np.ascontiguousarray(patch))
+        patches.append(patch * _taper(rows)[:, None] * _taper(cols)[None, :])
     return patches
+
+
+def _taper(n: int) -> np.ndarray:
+    """Raised-cosine weights of `n` samples: 0 at both ends, 1 from `_TAPER_PX` inwards."""
+    i = np.arange(n)
+    d = np.minimum(i, n - 1 - i)
+    return 0.5 - 0.5 * np.cos(np.pi * np.clip(d / _TAPER_PX, 0.0, 1.0))
