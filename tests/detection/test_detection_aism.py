@@ -15,6 +15,7 @@ from xrayjax.detection import (
     detect,
     load,
     mean_shift,
+    outline_polygon,
     save,
     segment_object,
     strongest_bins,
@@ -99,25 +100,165 @@ def test_model_contents(trained):
     np.testing.assert_allclose(longer, model.object_size, rtol=1e-6)
 
 
-def test_vmap_votes_equal_python_loop(trained):
-    model, _, _ = trained
-    rng = np.random.default_rng(0)
-    m = 37
-    k = model.codebook.shape[0]
-    positions = rng.uniform(0, 300, (m, 2))
-    scales = rng.uniform(2, 20, m)
-    entries = rng.integers(0, k, m)
-    weights = rng.uniform(0.1, 1, m)
-    got = cast_votes(
-        model,
-        jnp.asarray(positions),
-        jnp.asarray(scales),
-        jnp.asarray(entries),
-        jnp.asarray(weights),
+@pytest.fixture(scope="module")
+def rotated_views_model():
+    """A model of two crops with rotated and mirrored views (several outlines)."""
+    crops = [textured_object(s)[0] for s in (1, 2)]
+    config = TrainConfig(
+        object_size=None, rotations=(0.0, 35.0), flip=True, codebook_size=100, max_occurrences=12
     )
-    want = cast_votes_loop(model, positions, scales, entries, weights)
-    for g, w_ in zip(got, want, strict=True):
-        np.testing.assert_allclose(np.asarray(g), w_, rtol=1e-10, atol=1e-9)
+    return train_aism(crops, config)
+
+
+@pytest.mark.parametrize("rotation", [False, True])
+def test_vmap_votes_equal_python_loop(trained, rotated_views_model, rotation):
+    for model in (trained[0], rotated_views_model):
+        rng = np.random.default_rng(0)
+        m = 37
+        k = model.codebook.shape[0]
+        positions = rng.uniform(0, 300, (m, 2))
+        scales = rng.uniform(2, 20, m)
+        entries = rng.integers(0, k, m)
+        weights = rng.uniform(0.1, 1, m)
+        theta = rng.uniform(-np.pi, np.pi, m) if rotation else None
+        got = cast_votes(
+            model,
+            jnp.asarray(positions),
+            jnp.asarray(scales),
+            jnp.asarray(entries),
+            jnp.asarray(weights),
+            None if theta is None else jnp.asarray(theta),
+        )
+        want = cast_votes_loop(model, positions, scales, entries, weights, theta)
+        for g, w_ in zip(got, want, strict=True):
+            np.testing.assert_allclose(np.asarray(g), w_, rtol=1e-10, atol=1e-9)
+        if not rotation:
+            np.testing.assert_array_equal(np.asarray(got[3]), 0.0)
+
+
+def test_rotated_model_stores_several_outlines(rotated_views_model):
+    model = rotated_views_model
+    # Two crops, each with its mirror image: four outlines, all indexed by occurrences.
+    assert model.outlines.shape[0] == 4
+    counts = np.asarray(model.occurrence_counts)
+    valid = np.arange(model.occurrence_outlines.shape[1])[None, :] < counts[:, None]
+    assert set(np.asarray(model.occurrence_outlines)[valid].tolist()) == {0, 1, 2, 3}
+    # A mirror image's outline is the crop's mirrored about the box centre (the padding
+    # repeats a vertex, so compare the vertex sets).
+    a, b = np.asarray(model.outlines[0]), np.asarray(model.outlines[1])
+    mirrored = np.unique(np.round(b * np.array([-1.0, 1.0]), 6), axis=0)
+    np.testing.assert_allclose(np.unique(np.round(a, 6), axis=0), mirrored, atol=1e-9)
+
+
+def test_outline_polygon_box_under_rotation_matches_the_pixels():
+    rng = np.random.default_rng(4)
+    mask = np.zeros((60, 90), bool)
+    for _ in range(5):
+        cv2.circle(mask.view(np.uint8), tuple(int(v) for v in rng.integers(15, 55, 2)), 9, 1, -1)
+    mask[40:50, 20:80] = True
+    poly = outline_polygon(mask, max_vertices=200)
+    ys, xs = np.nonzero(mask)
+    corners = np.concatenate(
+        [np.stack([xs + dx, ys + dy], axis=1) for dx in (0, 1) for dy in (0, 1)]
+    ).astype(float)
+    for phi in (0.0, 0.3, 1.2, 2.9):
+        r = np.array([[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]])
+        want, got = corners @ r.T, poly @ r.T
+        np.testing.assert_allclose(got.min(axis=0), want.min(axis=0), atol=1e-4)
+        np.testing.assert_allclose(got.max(axis=0), want.max(axis=0), atol=1e-4)
+    # Simplified to a few vertices, the box shrinks by at most a pixel.
+    small = outline_polygon(mask, max_vertices=8)
+    assert small.shape[0] <= 8
+    assert np.all(small.min(axis=0) >= corners.min(axis=0) - 1e-6)
+    assert np.all(small.min(axis=0) <= corners.min(axis=0) + 1.5)
+    with pytest.raises(ValueError, match="nonzero"):
+        outline_polygon(np.zeros((5, 5), bool))
+
+
+def _rotate_about_centre(image, angle, border):
+    """`image` turned by OpenCV's `angle` (degrees) on a canvas that holds it."""
+    h, w = image.shape
+    r = cv2.getRotationMatrix2D((w / 2, h / 2), angle, 1.0)
+    cos, sin = abs(r[0, 0]), abs(r[0, 1])
+    nw, nh = int(np.ceil(h * sin + w * cos)), int(np.ceil(h * cos + w * sin))
+    r[0, 2] += nw / 2 - w / 2
+    r[1, 2] += nh / 2 - h / 2
+    flags = cv2.INTER_NEAREST if image.dtype == bool else cv2.INTER_LINEAR
+    src = image.astype(np.uint8) if image.dtype == bool else image
+    out = cv2.warpAffine(src, r, (nw, nh), flags=flags, borderValue=border)
+    return out, r
+
+
+@pytest.mark.parametrize(("angle", "scale"), [(40.0, 1.0), (90.0, 1.3), (-140.0, 0.8)])
+def test_rotation_voting_finds_rotated_object_with_its_box(angle, scale):
+    # One elongated upright training crop (aspect about 1.6), no rotated training copies.
+    crop, box = textured_object(1, size=(140, 260))
+    config = TrainConfig(object_size=None, codebook_size=120, max_occurrences=16)
+    model = train_aism([crop], config)
+    mask = np.zeros(crop.shape, bool)
+    mask[int(box[1]) : int(box[3]), int(box[0]) : int(box[2])] = segment_object(crop)[
+        int(box[1]) : int(box[3]), int(box[0]) : int(box[2])
+    ]
+    c = cv2.resize(crop, None, fx=scale, fy=scale, interpolation=cv2.INTER_LINEAR)
+    m = cv2.resize(mask.astype(np.uint8), (c.shape[1], c.shape[0]), interpolation=cv2.INTER_NEAREST)
+    rc, r = _rotate_about_centre(c, angle, BACKGROUND)
+    rm, _ = _rotate_about_centre(m > 0, angle, 0)
+    x0, y0 = 140, 90
+    scene = np.full((620, 720), BACKGROUND, np.uint8)
+    scene[y0 : y0 + rc.shape[0], x0 : x0 + rc.shape[1]] = rc
+    ys, xs = np.nonzero(rm)
+    true_box = np.array([xs.min() + x0, ys.min() + y0, xs.max() + 1.0 + x0, ys.max() + 1.0 + y0])
+    # The object's centre: the training box centre carried by the same map.
+    c0 = 0.5 * (box[:2] + box[2:]) * scale
+    centre = r[:, :2] @ c0 + r[:, 2] + np.array([x0, y0])
+    dets = detect(model, scene, DetectConfig(threshold=0.5, max_side=None, rotation_voting=True))
+    assert dets.boxes.shape[0] >= 1
+    assert float(iou(dets.boxes[0], true_box)) > 0.8
+    mode = np.asarray(dets.votes.points)[dets.support[0], :2]
+    w = np.asarray(dets.votes.weights)[dets.support[0]]
+    got_centre = (w[:, None] * mode).sum(axis=0) / w.sum()
+    assert np.linalg.norm(got_centre - centre) < 0.05 * model.object_size * scale
+    assert dets.scales[0] == pytest.approx(scale, rel=0.1)
+    # OpenCV's positive angle turns the content by -angle in pixel axes (y down).
+    err = (dets.angles[0] - np.deg2rad(-angle) + np.pi) % (2 * np.pi) - np.pi
+    assert abs(np.rad2deg(err)) < 5.0
+    # Scale-only voting of the same model gives the upright object's box: far worse.
+    plain = detect(model, scene, DetectConfig(threshold=0.5, max_side=None))
+    if angle in (90.0,):
+        assert plain.boxes.shape[0] == 0 or float(iou(plain.boxes[0], true_box)) < 0.7
+
+
+def test_mean_shift_4d_wraps_the_rotation():
+    # A cluster of rotations around +-pi (the wrap) and one at 0 at the same place.
+    rng = np.random.default_rng(1)
+    n = 50
+    phi = (np.pi + rng.normal(0, 0.05, n) + np.pi) % (2 * np.pi) - np.pi
+    xyz = np.column_stack([rng.normal(80, 1, n), rng.normal(60, 1, n), rng.normal(0, 0.02, n)])
+    other = np.column_stack([rng.normal(80, 1, 20), rng.normal(60, 1, 20), np.zeros(20)])
+    points = np.concatenate([np.column_stack([xyz, phi]), np.column_stack([other, np.zeros(20)])])
+    boxes = np.concatenate([points[:, :2] - 5, points[:, :2] + 5], axis=1)
+    weights = np.ones(points.shape[0])
+    seeds = strongest_bins(points, weights, 10.0, 0.3, 4, angle_radius=0.3)
+    assert seeds.shape[1] == 4
+    modes = mean_shift(
+        jnp.asarray(points),
+        jnp.asarray(boxes),
+        jnp.asarray(weights),
+        jnp.asarray(seeds),
+        jnp.asarray(10.0),
+        jnp.asarray(0.3),
+        iterations=10,
+        angle_radius=jnp.asarray(0.3),
+    )
+    best = int(np.argmax(np.asarray(modes.scores)))
+    # Circular mean of the cluster (closed form), not the arithmetic mean (near 0).
+    want = np.arctan2(np.sin(phi).mean(), np.cos(phi).mean())
+    got = float(modes.points[best, 3])
+    assert abs((got - want + np.pi) % (2 * np.pi) - np.pi) < 1e-6
+    assert float(modes.scores[best]) == pytest.approx(n)
+    np.testing.assert_array_equal(np.asarray(modes.support[best]), np.arange(70) < n)
+    with pytest.raises(ValueError, match="angle_radius"):
+        strongest_bins(points, weights, 10.0, 0.3, 4)
 
 
 def test_mean_shift_finds_known_mode():
@@ -202,16 +343,24 @@ def test_save_load_round_trip(trained, tmp_path):
         "entry_weights",
         "occurrence_boxes",
         "occurrence_scales",
+        "occurrence_offsets",
+        "occurrence_angles",
+        "occurrence_outlines",
+        "outlines",
         "occurrence_counts",
     ):
         np.testing.assert_array_equal(
             np.asarray(getattr(back, name)), np.asarray(getattr(model, name))
         )
     scene, _ = paste(crop, box, (420, 520), (150, 120))
-    a = detect(model, scene, DetectConfig(threshold=0.5))
-    b = detect(back, scene, DetectConfig(threshold=0.5))
-    np.testing.assert_allclose(a.boxes, b.boxes)
-    np.testing.assert_allclose(a.scores, b.scores)
+    for rotation in (False, True):
+        config = DetectConfig(threshold=0.5, rotation_voting=rotation)
+        a = detect(model, scene, config)
+        b = detect(back, scene, config)
+        assert a.boxes.shape[0] >= 1
+        np.testing.assert_allclose(a.boxes, b.boxes)
+        np.testing.assert_allclose(a.scores, b.scores)
+        np.testing.assert_allclose(a.angles, b.angles)
 
 
 def test_load_errors(trained, tmp_path):
@@ -232,7 +381,25 @@ def test_load_errors(trained, tmp_path):
     np.savez(tmp_path / "future.npz", **data)
     with pytest.raises(ValueError, match="format version 999"):
         load(tmp_path / "future.npz")
-    meta["version"], meta["format"] = 1, "something-else"
+    # A file of format version 1 (before rotation-aware voting: no orientations, no
+    # outlines) is refused with the reason and the remedy.
+    old = {k: v for k, v in data.items() if k in ("codebook", "entry_weights", "occurrence_counts")}
+    old["occurrence_boxes"], old["occurrence_scales"] = (
+        data["occurrence_boxes"],
+        data["occurrence_scales"],
+    )
+    meta["version"] = 1
+    old["meta"] = np.array(json.dumps(meta))
+    np.savez(tmp_path / "v1.npz", **old)
+    with pytest.raises(ValueError, match="format version 1, this xrayjax reads version 2.*retrain"):
+        load(tmp_path / "v1.npz")
+    # A current-version file missing the new arrays is refused too.
+    meta["version"] = 2
+    old["meta"] = np.array(json.dumps(meta))
+    np.savez(tmp_path / "partial.npz", **old)
+    with pytest.raises(ValueError, match="lacks the arrays.*occurrence_offsets"):
+        load(tmp_path / "partial.npz")
+    meta["version"], meta["format"] = 2, "something-else"
     data["meta"] = np.array(json.dumps(meta))
     np.savez(tmp_path / "foreign.npz", **data)
     with pytest.raises(ValueError, match="not an xrayjax AISM model"):

@@ -47,6 +47,34 @@ def test_sift_matches_opencv_and_rootsift_definition():
     np.testing.assert_allclose(np.linalg.norm(root.descriptors, axis=1), 1.0, atol=1e-5)
 
 
+@pytest.mark.parametrize("angle", [30.0, -75.0, 120.0])
+def test_sift_orientation_turns_with_the_content_in_pixel_axes(angle):
+    # The image turned about its centre: a point p goes to A p + t. Matched keypoints
+    # (same place after the map, same size) have orientations that differ by the content's
+    # rotation beta in pixel axes (x right, y down), where A = [[cos b, -sin b], [sin b, cos b]].
+    img = cv2.copyMakeBorder(_texture(3), 60, 60, 60, 60, cv2.BORDER_CONSTANT, value=210)
+    h, w = img.shape
+    r = cv2.getRotationMatrix2D((w / 2, h / 2), angle, 1.0)
+    turned = cv2.warpAffine(img, r, (w, h), flags=cv2.INTER_LINEAR, borderValue=210)
+    beta = np.arctan2(r[1, 0], r[0, 0])
+    assert beta == pytest.approx(np.deg2rad(-angle))
+    a, b = sift(img), sift(turned)
+    mapped = a.positions @ r[:, :2].T + r[:, 2]
+    near = np.linalg.norm(mapped[:, None, :] - b.positions[None, :, :], axis=2) < 0.7
+    near &= np.abs(b.scales[None, :] - a.scales[:, None]) < 0.1 * a.scales[:, None]
+    rows = near.any(axis=1)
+    assert rows.sum() > 15
+
+    def error(hypothesis):
+        # OpenCV gives a keypoint one copy per strong orientation: the best copy counts.
+        d = b.orientations[None, :] - a.orientations[:, None] - hypothesis
+        d = np.abs((d + np.pi) % (2 * np.pi) - np.pi)
+        return np.median(np.where(near, d, np.inf)[rows].min(axis=1))
+
+    assert error(beta) < np.deg2rad(3.0)
+    assert error(-beta) > np.deg2rad(15.0)
+
+
 def test_sift_mask_and_empty():
     img = _texture(1)
     mask = np.zeros(img.shape, np.uint8)

@@ -14,6 +14,7 @@ from ._model import (
     AISMModel as AISMModel,
     TrainConfig as TrainConfig,
     load as load,
+    outline_polygon as outline_polygon,
     save as save,
     train_aism as train_aism,
 )

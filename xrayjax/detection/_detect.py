@@ -27,6 +27,14 @@ class DetectConfig:
       (object size / training object size, in working pixels) are dropped.
     - `bandwidth`: spatial kernel radius as a fraction of the training object size
       (scaled by the vote's relative scale); `scale_bandwidth`: kernel radius in log s.
+    - `rotation_voting`: rotation-aware votes (`cast_votes` with the keypoints'
+      orientations: the centre offset turns with the keypoint, each vote carries the
+      object's in-plane rotation phi and the box of the training outline turned by phi),
+      and mean-shift in (x, y, log s, phi) with `angle_bandwidth` (radians) the kernel
+      radius in phi; `False`: scale-only votes (boxes as stored for upright training
+      views) and mean-shift in (x, y, log s). `mode_angle_boxes` (rotation-aware voting
+      only): a mode's box is the mean of its votes' boxes with each vote's outline turned
+      by the mode's phi rather than its own (votes spread in phi would widen the box).
     - `n_seeds`, `iterations`: mean-shift starts (strongest bins) and steps.
     - `aspect_bandwidth`: when set, a mode's box is the mean of its votes' boxes of the
       dominant aspect, within this many log units (`dominant_box`); `None` (default): of
@@ -45,6 +53,9 @@ class DetectConfig:
     scale_range: tuple[float, float] = (0.4, 2.5)
     bandwidth: float = 0.12
     scale_bandwidth: float = 0.35
+    rotation_voting: bool = False
+    angle_bandwidth: float = 0.35
+    mode_angle_boxes: bool = True
     n_seeds: int = 48
     iterations: int = 10
     aspect_bandwidth: float | None = None
@@ -58,6 +69,8 @@ class Detections(NamedTuple):
 
     - `boxes`: `(K, 4)` boxes `(x1, y1, x2, y2)`; `scores`: `(K,)`; `scales`: `(K,)`
       relative object scale of each mode.
+    - `angles`: `(K,)` each mode's in-plane rotation phi of the object relative to its
+      training frame (radians; 0 without rotation-aware voting).
     - `support`: tuple of K index arrays into `votes`, the votes inside each mode's kernel.
     - `votes`: all votes (`Votes`, in image pixels, log s of the working scale).
     - `features`: the test image's SIFT features (image pixels).
@@ -69,6 +82,7 @@ class Detections(NamedTuple):
     support: tuple
     votes: Votes
     features: Features
+    angles: np.ndarray
 
     def features_of(self, k: int) -> Features:
         """The keypoints whose votes support detection `k` (for `estimate_pose`)."""
@@ -132,14 +146,27 @@ def _merge(boxes: np.ndarray, scores: np.ndarray, merge_iou: float) -> list[int]
     return keep
 
 
+def _boxes_at_angle(outlines, points, outline_ids, weights, phi) -> np.ndarray:
+    """Weighted mean of the votes' boxes, each vote's outline turned by the mode's `phi`
+    (instead of the vote's own) and scaled and placed by the vote."""
+    c, s = np.cos(phi), np.sin(phi)
+    x = c * outlines[..., 0] - s * outlines[..., 1]
+    y = s * outlines[..., 0] + c * outlines[..., 1]
+    ext = np.stack([x.min(axis=1), y.min(axis=1), x.max(axis=1), y.max(axis=1)], axis=1)
+    r = np.exp(points[:, 2])[:, None]
+    boxes = np.concatenate([points[:, :2], points[:, :2]], axis=1) + r * ext[outline_ids]
+    return (weights[:, None] * boxes).sum(axis=0) / weights.sum()
+
+
 def _empty(features: Features, dtype) -> Detections:
     votes = Votes(
         jnp.zeros((0, 3), dtype),
         jnp.zeros((0, 4), dtype),
         jnp.zeros((0,), dtype),
         jnp.zeros((0,), int),
+        jnp.zeros((0,), dtype),
     )
-    return Detections(np.zeros((0, 4)), np.zeros(0), np.zeros(0), (), votes, features)
+    return Detections(np.zeros((0, 4)), np.zeros(0), np.zeros(0), (), votes, features, np.zeros(0))
 
 
 def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) -> Detections:
@@ -150,11 +177,13 @@ def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) 
     2. Each keypoint matches every codebook entry within `config.match_distance` (weight
        1 / |matches|); each match casts one vote per occurrence of its entry (`cast_votes`,
        vmapped over the matches): object centre, relative scale, box, weight
-       `w_entry / (|matches| |occurrences|)`.
-    3. Mean-shift in (x, y, log s) with a scale-adaptive kernel (`mean_shift`) from the
-       strongest histogram bins finds the modes; a mode's score is its summed vote weight
-       and its box the weighted mean of the boxes its votes imply (of those of the
-       dominant aspect, `dominant_box`, when `config.aspect_bandwidth` is set).
+       `w_entry / (|matches| |occurrences|)`, and with `config.rotation_voting` the
+       object's in-plane rotation (from the keypoint's orientation).
+    3. Mean-shift in (x, y, log s), or (x, y, log s, phi) with rotation-aware voting,
+       with a scale-adaptive kernel (`mean_shift`) from the strongest histogram bins finds
+       the modes; a mode's score is its summed vote weight and its box the weighted mean
+       of the boxes its votes imply (of those of the dominant aspect, `dominant_box`, when
+       `config.aspect_bandwidth` is set).
     4. Overlapping candidates are merged (the stronger kept), scores below
        `config.threshold` dropped, boxes mapped back to the image's own pixels.
 
@@ -189,32 +218,43 @@ def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) 
     ent[:m] = entries
     w = np.zeros(mp)
     w[:m] = match_w
-    points, boxes, weights = cast_votes(
+    theta = None
+    if config.rotation_voting:
+        th = np.zeros(mp)
+        th[:m] = feats.orientations[feat_idx]
+        theta = jnp.asarray(th, dtype)
+    points, boxes, weights, angles = cast_votes(
         model,
         jnp.asarray(pos, dtype),
         jnp.asarray(sc, dtype),
         jnp.asarray(ent).astype(int),
         jnp.asarray(w, dtype),
+        theta,
     )
     o = points.shape[1]
     points = np.asarray(points).reshape(-1, 3)
     boxes = np.asarray(boxes).reshape(-1, 4)
     weights = np.asarray(weights).reshape(-1)
+    angles = np.asarray(angles).reshape(-1)
     vote_feat = np.repeat(np.concatenate([feat_idx, np.zeros(mp - m, np.int64)]), o)
+    vote_outline = np.asarray(model.occurrence_outlines)[ent].reshape(-1)
     lo, hi = np.log(config.scale_range[0]), np.log(config.scale_range[1])
     keep = (weights > 0) & (points[:, 2] >= lo) & (points[:, 2] <= hi)
-    points, boxes, weights, vote_feat = points[keep], boxes[keep], weights[keep], vote_feat[keep]
+    points, boxes, weights = points[keep], boxes[keep], weights[keep]
+    angles, vote_feat, vote_outline = angles[keep], vote_feat[keep], vote_outline[keep]
     v = points.shape[0]
     if v == 0:
         return _empty(image_feats, dtype)
     radius = config.bandwidth * model.object_size
-    seeds = strongest_bins(points, weights, radius, config.scale_bandwidth, config.n_seeds)
-    vp = _bucket(v, 1024)
-    pad = lambda a, width: (
-        np.concatenate([a, np.zeros((vp - v, *a.shape[1:]), a.dtype)]) if width else a
+    space = np.concatenate([points, angles[:, None]], axis=1) if theta is not None else points
+    angle_radius = config.angle_bandwidth if theta is not None else None
+    seeds = strongest_bins(
+        space, weights, radius, config.scale_bandwidth, config.n_seeds, angle_radius
     )
-    ps, bs, ws = pad(points, 1), pad(boxes, 1), pad(weights, 1)
-    sp = np.zeros((config.n_seeds, 3))
+    vp = _bucket(v, 1024)
+    pad = lambda a: np.concatenate([a, np.zeros((vp - v, *a.shape[1:]), a.dtype)])  # noqa: E731
+    ps, bs, ws = pad(space), pad(boxes), pad(weights)
+    sp = np.zeros((config.n_seeds, space.shape[1]))
     sp[: seeds.shape[0]] = seeds
     modes = mean_shift(
         jnp.asarray(ps, dtype),
@@ -224,12 +264,21 @@ def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) 
         jnp.asarray(radius, dtype),
         jnp.asarray(config.scale_bandwidth, dtype),
         iterations=config.iterations,
+        angle_radius=None if angle_radius is None else jnp.asarray(angle_radius, dtype),
     )
     n_seeds = seeds.shape[0]
     m_scores = np.asarray(modes.scores)[:n_seeds]
     m_boxes = np.array(modes.boxes)[:n_seeds]
     m_points = np.asarray(modes.points)[:n_seeds]
     m_support = np.asarray(modes.support)[:n_seeds, :v]
+    if theta is not None and config.mode_angle_boxes:
+        outlines = np.asarray(model.outlines)
+        for i in range(n_seeds):
+            if m_scores[i] > 0:
+                sup = m_support[i]
+                m_boxes[i] = _boxes_at_angle(
+                    outlines, points[sup], vote_outline[sup], weights[sup], m_points[i, 3]
+                )
     if config.aspect_bandwidth is not None:
         for i in range(n_seeds):
             if m_scores[i] > 0:
@@ -249,6 +298,7 @@ def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) 
         jnp.asarray(boxes * inv, dtype),
         jnp.asarray(weights, dtype),
         jnp.asarray(vote_feat).astype(int),
+        jnp.asarray(angles, dtype),
     )
     return Detections(
         boxes=out_boxes,
@@ -257,4 +307,7 @@ def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) 
         support=tuple(np.nonzero(m_support[i])[0] for i in keep),
         votes=votes_img,
         features=image_feats,
+        angles=(m_points[keep, 3] if theta is not None else np.zeros(len(keep)))
+        if keep
+        else np.zeros(0),
     )

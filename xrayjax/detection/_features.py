@@ -15,7 +15,9 @@ class Features(NamedTuple):
     - `positions`: `(N, 2)` keypoint centres `(x, y)` in pixels.
     - `scales`: `(N,)` keypoint scale: OpenCV's `KeyPoint.size` (diameter of the
       described neighbourhood), in pixels.
-    - `orientations`: `(N,)` dominant orientation in radians.
+    - `orientations`: `(N,)` dominant orientation in radians (OpenCV's `KeyPoint.angle`):
+      the direction `(cos t, sin t)` in pixel axes (x right, y down); content turned by
+      `beta` in those axes (`p -> R(beta) p`) has orientations `t + beta`.
     - `descriptors`: `(N, 128)` float32 descriptors of unit L2 norm (RootSIFT: the
       element-wise square root of the L1-normalised SIFT descriptor, Arandjelovic &
       Zisserman 2012; plain SIFT: L2-normalised).

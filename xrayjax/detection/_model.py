@@ -5,7 +5,7 @@ import json
 import os
 import pathlib
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
 import equinox as eqx
@@ -20,7 +20,9 @@ from ._kmeans import kmeans, nearest_centres
 from ._segment import segment_object
 
 FORMAT_NAME = "xrayjax-aism"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+# Most vertices of a stored object outline (convex hull, simplified when longer).
+MAX_OUTLINE = 48
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,6 +100,16 @@ class AISMModel(eqx.Module):
       object's box `(x1, y1, x2, y2)` relative to the training keypoint, divided by its
       scale: a keypoint at `p` with scale `s` votes for the box `p + box * s`.
     - `occurrence_scales`: `(K, O)` the training keypoint's scale (model pixels).
+    - `occurrence_offsets`: `(K, O, 2)` for rotation-aware voting, the offset `u` from the
+      training keypoint to the object's reference centre (the box centre of the unrotated
+      view) in the keypoint's own frame: `R(-theta) (c - p) / s`, with `theta` the
+      keypoint orientation and `R` the rotation in pixel axes (x right, y down).
+    - `occurrence_angles`: `(K, O)` the keypoint orientation relative to the training
+      object's frame, `delta = theta - alpha` (radians; `alpha` the view's rotation).
+    - `occurrence_outlines`: `(K, O)` index into `outlines` of the occurrence's object.
+    - `outlines`: `(B, P, 2)` outline polygon (convex hull, padded by repeating a vertex)
+      of each training object (each crop and mirror image), unrotated, relative to its
+      reference centre, in model pixels.
     - `occurrence_counts`: `(K,)` valid occurrences of each word (the first ones).
     - `object_size`: median longer box side of the training objects (model pixels).
     - `config`: the `TrainConfig` used (static).
@@ -107,6 +119,10 @@ class AISMModel(eqx.Module):
     entry_weights: Float[Array, " k"]
     occurrence_boxes: Float[Array, "k o 4"]
     occurrence_scales: Float[Array, "k o"]
+    occurrence_offsets: Float[Array, "k o 2"]
+    occurrence_angles: Float[Array, "k o"]
+    occurrence_outlines: Int[Array, "k o"]
+    outlines: Float[Array, "b p 2"]
     occurrence_counts: Int[Array, " k"]
     object_size: float = eqx.field(static=True)
     n_views: int = eqx.field(static=True)
@@ -125,15 +141,21 @@ def _box_of(mask: np.ndarray) -> np.ndarray:
 
 def _views(
     gray: np.ndarray, mask: np.ndarray, rotations: Sequence[float], flip: bool
-) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Rotated (and mirrored) copies of a crop and its mask on a canvas that holds them."""
+) -> list[tuple[np.ndarray, np.ndarray, int, np.ndarray, float]]:
+    """Rotated (and mirrored) copies of a crop and its mask on a canvas that holds them.
+
+    Each view is `(gray, mask, base, affine, alpha)`: `base` 0 for the crop, 1 for its mirror
+    image; `affine` the `(2, 3)` map from the base's pixels to the view's; `alpha` the
+    in-plane rotation of the content (radians, in pixel axes x right and y down: a
+    direction `(cos a, sin a)` of the base becomes `(cos(a + alpha), sin(a + alpha))`).
+    """
     out = []
     bases = [(gray, mask)] + ([(gray[:, ::-1].copy(), mask[:, ::-1].copy())] if flip else [])
-    for g, m in bases:
+    for base, (g, m) in enumerate(bases):
         h, w = g.shape
         for angle in rotations:
             if angle % 360 == 0:
-                out.append((g, m))
+                out.append((g, m, base, np.array([[1.0, 0, 0], [0, 1, 0]]), 0.0))
                 continue
             rot = cv2.getRotationMatrix2D((w / 2, h / 2), float(angle), 1.0)
             cos, sin = abs(rot[0, 0]), abs(rot[0, 1])
@@ -144,13 +166,46 @@ def _views(
                 g, rot, (nw, nh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
             )
             mr = cv2.warpAffine(m.astype(np.uint8), rot, (nw, nh), flags=cv2.INTER_NEAREST) > 0
-            out.append((gr, mr))
+            # OpenCV's positive angle turns the content by -angle in pixel axes (y down).
+            out.append((gr, mr, base, rot, -float(np.deg2rad(angle))))
     return out
+
+
+def outline_polygon(mask: np.ndarray, max_vertices: int = MAX_OUTLINE) -> np.ndarray:
+    """The convex hull of a mask's pixels (each pixel the unit square `[x, x+1] x [y, y+1]`)
+    as `(P, 2)` vertices `(x, y)`, P <= `max_vertices` (simplified with a growing tolerance
+    when longer). Its axis-aligned box is the mask's box, and that of any rotation of the
+    hull is the box of the equally rotated pixels.
+    """
+    ys, xs = np.nonzero(mask)
+    if xs.size == 0:
+        raise ValueError("mask: expected at least one nonzero pixel")
+    corners = np.concatenate(
+        [np.stack([xs + dx, ys + dy], axis=1) for dx in (0, 1) for dy in (0, 1)]
+    ).astype(np.float32)
+    hull = cv2.convexHull(corners).reshape(-1, 2)
+    eps = 0.25
+    poly = hull
+    while poly.shape[0] > max_vertices:
+        poly = cv2.approxPolyDP(hull.reshape(-1, 1, 2), eps, True).reshape(-1, 2)
+        eps *= 1.5
+    return poly.astype(np.float64)
+
+
+class _View(NamedTuple):
+    features: Features
+    box: np.ndarray  # object box in the view
+    size: float  # longer box side
+    centre: np.ndarray  # the base's box centre mapped into the view (rotation voting)
+    alpha: float  # content rotation of the view (radians)
+    base: int  # 0: the crop, 1: its mirror image
 
 
 def _training_features(
     crop: Any, config: TrainConfig, index: int
-) -> tuple[list[Features], list[np.ndarray], list[float]]:
+) -> tuple[list[_View], list[np.ndarray]]:
+    """The training views of one crop and the outline of each base (crop, mirror image)
+    relative to its box centre, in model pixels."""
     gray = to_gray8(crop, f"crops[{index}]")
     mask = segment_object(gray)
     box = _box_of(mask)
@@ -167,8 +222,13 @@ def _training_features(
     margin = int(0.15 * max(gray.shape))
     gray = cv2.copyMakeBorder(gray, margin, margin, margin, margin, cv2.BORDER_REPLICATE)
     mask = np.pad(mask, margin)
-    feats, boxes, sizes = [], [], []
-    for g, m in _views(gray, mask, config.rotations, config.flip):
+    views, outlines, centres = [], [], []
+    for base_mask in [mask] + ([mask[:, ::-1]] if config.flip else []):
+        b0 = _box_of(base_mask)
+        c0 = 0.5 * (b0[:2] + b0[2:])
+        centres.append(c0)
+        outlines.append(outline_polygon(base_mask) - c0[None, :])
+    for g, m, base, affine, alpha in _views(gray, mask, config.rotations, config.flip):
         b = _box_of(m)
         obj = max(b[2] - b[0], b[3] - b[1])
         grow = max(3, int(0.04 * obj)) | 1
@@ -178,10 +238,14 @@ def _training_features(
             col = np.clip(np.round(f.positions[:, 0]).astype(int), 0, g.shape[1] - 1)
             row = np.clip(np.round(f.positions[:, 1]).astype(int), 0, g.shape[0] - 1)
             f = f.select(near[row, col] & (f.scales >= config.min_keypoint_scale))
-        feats.append(f)
-        boxes.append(b)
-        sizes.append(float(obj))
-    return feats, boxes, sizes
+        centre = affine[:, :2] @ centres[base] + affine[:, 2]
+        views.append(_View(f, b, float(obj), centre, alpha, base))
+    return views, outlines
+
+
+def wrap_angle(a):
+    """Angles wrapped to [-pi, pi)."""
+    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 def _negative_descriptors(negatives: Sequence[Any], config: TrainConfig) -> np.ndarray:
@@ -220,6 +284,10 @@ def train_aism(
     codebook; each keypoint becomes an occurrence of its nearest codebook entry, storing
     the object's box relative to the keypoint, in units of the keypoint scale, and that
     scale (the box comes from the object's outline in that view, not the crop's corners).
+    For rotation-aware voting each occurrence also stores the offset to the object's
+    reference centre in the keypoint's own frame, the keypoint's orientation relative to
+    the object's frame, and which training object's outline it belongs to (see
+    `AISMModel` and `cast_votes`).
 
     The adaptation to cluttered bags: with `negatives` (bag images without the target,
     or `(image, mask)` pairs where only the mask's nonzero pixels are background), each
@@ -244,17 +312,31 @@ def train_aism(
     if len(crops) == 0:
         raise ValueError("crops: expected at least one training crop")
     all_feats, all_boxes, all_scales, sizes = [], [], [], []
+    all_offsets, all_angles, all_outline_ids, outlines = [], [], [], []
     for i, crop in enumerate(crops):
-        feats, boxes, obj_sizes = _training_features(crop, config, i)
-        for f, b in zip(feats, boxes, strict=True):
+        views, crop_outlines = _training_features(crop, config, i)
+        first = len(outlines)
+        outlines.extend(crop_outlines)
+        for v in views:
+            sizes.append(v.size)
+            f = v.features
             if f.n_keypoints == 0:
                 continue
             all_feats.append(f.descriptors)
+            pos = f.positions.astype(np.float64)
             s = f.scales[:, None].astype(np.float64)
-            rel = (b[None, :] - np.concatenate([f.positions, f.positions], axis=1)) / s
+            rel = (v.box[None, :] - np.concatenate([pos, pos], axis=1)) / s
             all_boxes.append(rel)
             all_scales.append(f.scales.astype(np.float64))
-        sizes.extend(obj_sizes)
+            theta = f.orientations.astype(np.float64)
+            d = (v.centre[None, :] - pos) / s
+            cos, sin = np.cos(theta), np.sin(theta)
+            # R(-theta) d, R(t) = [[cos t, -sin t], [sin t, cos t]] in pixel axes.
+            all_offsets.append(
+                np.stack([cos * d[:, 0] + sin * d[:, 1], -sin * d[:, 0] + cos * d[:, 1]], 1)
+            )
+            all_angles.append(wrap_angle(theta - v.alpha))
+            all_outline_ids.append(np.full(f.n_keypoints, first + v.base, np.int64))
         if progress is not None:
             progress(i + 1, len(crops))
     if not all_feats:
@@ -262,6 +344,13 @@ def train_aism(
     descriptors = np.concatenate(all_feats)
     rel_boxes = np.concatenate(all_boxes)
     scales = np.concatenate(all_scales)
+    offsets = np.concatenate(all_offsets)
+    angles = np.concatenate(all_angles)
+    outline_ids = np.concatenate(all_outline_ids)
+    n_vertices = max(o.shape[0] for o in outlines)
+    outline_array = np.stack(
+        [np.concatenate([o, np.repeat(o[:1], n_vertices - o.shape[0], axis=0)]) for o in outlines]
+    )
     n = descriptors.shape[0]
     rng = np.random.default_rng(config.seed)
     k = int(min(config.codebook_size, max(1, n // 4)))
@@ -288,6 +377,9 @@ def train_aism(
     o = int(min(config.max_occurrences, max(1, counts_all.max())))
     occ_boxes = np.zeros((k, o, 4))
     occ_scales = np.ones((k, o))
+    occ_offsets = np.zeros((k, o, 2))
+    occ_angles = np.zeros((k, o))
+    occ_outlines = np.zeros((k, o), np.int64)
     occ_counts = np.zeros(k, np.int64)
     order = np.argsort(labels, kind="stable")
     starts = np.concatenate([[0], np.cumsum(counts_all)])
@@ -297,6 +389,9 @@ def train_aism(
             idx = rng.choice(idx, o, replace=False)
         occ_boxes[e, : idx.size] = rel_boxes[idx]
         occ_scales[e, : idx.size] = scales[idx]
+        occ_offsets[e, : idx.size] = offsets[idx]
+        occ_angles[e, : idx.size] = angles[idx]
+        occ_outlines[e, : idx.size] = outline_ids[idx]
         occ_counts[e] = idx.size
     dtype = jnp.result_type(float)
     return AISMModel(
@@ -304,6 +399,10 @@ def train_aism(
         entry_weights=jnp.asarray(weights, dtype),
         occurrence_boxes=jnp.asarray(occ_boxes, dtype),
         occurrence_scales=jnp.asarray(occ_scales, dtype),
+        occurrence_offsets=jnp.asarray(occ_offsets, dtype),
+        occurrence_angles=jnp.asarray(occ_angles, dtype),
+        occurrence_outlines=jnp.asarray(occ_outlines, jnp.int32).astype(int),
+        outlines=jnp.asarray(outline_array, dtype),
         occurrence_counts=jnp.asarray(occ_counts, jnp.int32).astype(int),
         object_size=float(np.median(sizes)),
         n_views=len(sizes),
@@ -316,6 +415,10 @@ _ARRAYS = (
     "entry_weights",
     "occurrence_boxes",
     "occurrence_scales",
+    "occurrence_offsets",
+    "occurrence_angles",
+    "occurrence_outlines",
+    "outlines",
     "occurrence_counts",
 )
 
@@ -356,7 +459,8 @@ def load(path: str | os.PathLike) -> AISMModel:
         if meta.get("version") != FORMAT_VERSION:
             raise ValueError(
                 f"{str(path)!r} has model format version {meta.get('version')}, this xrayjax reads "
-                f"version {FORMAT_VERSION}: retrain the model"
+                f"version {FORMAT_VERSION} (version 2 added the occurrences' orientations and "
+                "the objects' outlines for rotation-aware voting): retrain the model"
             )
         missing = [n for n in _ARRAYS if n not in data.files]
         if missing:
@@ -370,6 +474,13 @@ def load(path: str | os.PathLike) -> AISMModel:
         or arrays["entry_weights"].shape != (k,)
         or arrays["occurrence_boxes"].shape[:1] != (k,)
         or arrays["occurrence_scales"].shape != arrays["occurrence_boxes"].shape[:2]
+        or arrays["occurrence_offsets"].shape != (*arrays["occurrence_scales"].shape, 2)
+        or arrays["occurrence_angles"].shape != arrays["occurrence_scales"].shape
+        or arrays["occurrence_outlines"].shape != arrays["occurrence_scales"].shape
+        or arrays["outlines"].ndim != 3
+        or arrays["outlines"].shape[2] != 2
+        or arrays["occurrence_outlines"].min(initial=0) < 0
+        or arrays["occurrence_outlines"].max(initial=0) >= arrays["outlines"].shape[0]
         or arrays["occurrence_counts"].shape != (k,)
     ):
         raise ValueError(f"{str(path)!r}: inconsistent array shapes in the model file")
@@ -378,6 +489,10 @@ def load(path: str | os.PathLike) -> AISMModel:
         entry_weights=jnp.asarray(arrays["entry_weights"], dtype),
         occurrence_boxes=jnp.asarray(arrays["occurrence_boxes"], dtype),
         occurrence_scales=jnp.asarray(arrays["occurrence_scales"], dtype),
+        occurrence_offsets=jnp.asarray(arrays["occurrence_offsets"], dtype),
+        occurrence_angles=jnp.asarray(arrays["occurrence_angles"], dtype),
+        occurrence_outlines=jnp.asarray(arrays["occurrence_outlines"]).astype(int),
+        outlines=jnp.asarray(arrays["outlines"], dtype),
         occurrence_counts=jnp.asarray(arrays["occurrence_counts"]).astype(int),
         object_size=float(meta["object_size"]),
         n_views=int(meta["n_views"]),

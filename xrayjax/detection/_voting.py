@@ -12,36 +12,68 @@ from ._model import AISMModel
 
 
 class Votes(NamedTuple):
-    """Votes in the space (x, y, log s) of object centre and relative scale.
+    """Votes in the space (x, y, log s) of object centre and relative scale, with the
+    object's in-plane rotation (rotation-aware voting; 0 otherwise).
 
-    - `points`: `(V, 3)` vote `(x, y, log s)`: the box centre voted for and the log of the
-      object's scale relative to the training object.
+    - `points`: `(V, 3)` vote `(x, y, log s)`: the object centre voted for and the log of
+      the object's scale relative to the training object.
     - `boxes`: `(V, 4)` the box `(x1, y1, x2, y2)` each vote implies.
     - `weights`: `(V,)` vote weights (0 for padding).
     - `features`: `(V,)` index of the test keypoint that cast the vote.
+    - `angles`: `(V,)` the voted rotation phi of the object relative to its training
+      frame (radians in [-pi, pi), pixel axes x right and y down).
     """
 
     points: Float[Array, "v 3"]
     boxes: Float[Array, "v 4"]
     weights: Float[Array, " v"]
     features: Int[Array, " v"]
+    angles: Float[Array, " v"]
 
 
-def _match_votes(model: AISMModel, position, scale, entry, weight):
-    """All votes of one match (keypoint at `position` with `scale`, codebook `entry`)."""
-    count = model.occurrence_counts[entry]
-    boxes = (
-        position[None, :].repeat(2, axis=0).reshape(1, 4) + model.occurrence_boxes[entry] * scale
+def _wrap(a):
+    return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
+
+
+def _rotation_box(model: AISMModel, position, scale, theta, entry):
+    """Centres, rotations and boxes of the rotation-aware votes of one match."""
+    c, s_ = jnp.cos(theta), jnp.sin(theta)
+    u = model.occurrence_offsets[entry]
+    centre = position[None, :] + scale * jnp.stack(
+        [c * u[:, 0] - s_ * u[:, 1], s_ * u[:, 0] + c * u[:, 1]], axis=1
     )
+    phi = _wrap(theta - model.occurrence_angles[entry])
     rel_scale = scale / model.occurrence_scales[entry]
-    centre = 0.5 * (boxes[:, :2] + boxes[:, 2:])
+    poly = model.outlines[model.occurrence_outlines[entry]]  # (O, P, 2)
+    cp, sp = jnp.cos(phi)[:, None], jnp.sin(phi)[:, None]
+    x = cp * poly[..., 0] - sp * poly[..., 1]
+    y = sp * poly[..., 0] + cp * poly[..., 1]
+    ext = jnp.stack([x.min(axis=1), y.min(axis=1), x.max(axis=1), y.max(axis=1)], axis=1)
+    boxes = jnp.concatenate([centre, centre], axis=1) + rel_scale[:, None] * ext
+    return centre, rel_scale, boxes, phi
+
+
+def _match_votes(model: AISMModel, position, scale, entry, weight, theta):
+    """All votes of one match (keypoint at `position` with `scale`, codebook `entry`;
+    orientation `theta`, or `None` for votes that ignore it)."""
+    count = model.occurrence_counts[entry]
+    rel_scale = scale / model.occurrence_scales[entry]
+    if theta is None:
+        boxes = (
+            position[None, :].repeat(2, axis=0).reshape(1, 4)
+            + model.occurrence_boxes[entry] * scale
+        )
+        centre = 0.5 * (boxes[:, :2] + boxes[:, 2:])
+        phi = jnp.zeros_like(rel_scale)
+    else:
+        centre, rel_scale, boxes, phi = _rotation_box(model, position, scale, theta, entry)
     points = jnp.concatenate([centre, jnp.log(rel_scale)[:, None]], axis=1)
     valid = jnp.arange(model.occurrence_boxes.shape[1]) < count
     per_occurrence = (
         weight * model.entry_weights[entry] / jnp.maximum(count, 1).astype(weight.dtype)
     )
     weights = jnp.where(valid, per_occurrence, jnp.zeros_like(per_occurrence))
-    return points, boxes, weights
+    return points, boxes, weights, phi
 
 
 @jax.jit
@@ -51,109 +83,162 @@ def cast_votes(
     scales: Float[Array, " m"],
     entries: Int[Array, " m"],
     weights: Float[Array, " m"],
-) -> tuple[Float[Array, "m o 3"], Float[Array, "m o 4"], Float[Array, "m o"]]:
+    orientations: Float[Array, " m"] | None = None,
+) -> tuple[Float[Array, "m o 3"], Float[Array, "m o 4"], Float[Array, "m o"], Float[Array, "m o"]]:
     """Votes of every match, computed with `jax.vmap` over the matches.
 
-    Match `m` (a test keypoint at `positions[m]` with scale `scales[m]`, matched to codebook
-    entry `entries[m]` with weight `weights[m]` = 1 / number of entries it matched) casts
-    one vote per occurrence `o` of the entry: box `p + box_o * s`, centre its middle,
-    relative scale `s / s_o`, weight `weights[m] * w_entry / |occurrences|`.
+    Match `m` (a test keypoint at `p = positions[m]` with scale `s = scales[m]`, matched to
+    codebook entry `entries[m]` with weight `weights[m]` = 1 / number of entries it
+    matched) casts one vote per occurrence `o` of the entry, of relative scale `s / s_o`
+    and weight `weights[m] * w_entry / |occurrences|`:
+
+    - `orientations=None` (scale-only voting): box `p + box_o * s`, centre its middle,
+      rotation 0;
+    - with the keypoints' `orientations` theta (radians, OpenCV's `KeyPoint.angle`; it
+      turns with the image content in pixel axes x right, y down): centre
+      `p + s R(theta) u_o`, object rotation `phi = theta - delta_o`, and box the
+      axis-aligned box of the occurrence's training outline rotated by `phi`, scaled by
+      `s / s_o` and placed at the centre.
 
     **Returns:**
 
-    `(points (M, O, 3), boxes (M, O, 4), weights (M, O))`; padded occurrences weigh 0.
+    `(points (M, O, 3), boxes (M, O, 4), weights (M, O), angles (M, O))`; padded
+    occurrences weigh 0.
     """
-    return jax.vmap(lambda p, s, e, w: _match_votes(model, p, s, e, w))(
-        positions, scales, entries, weights
+    if orientations is None:
+        return jax.vmap(lambda p, s, e, w: _match_votes(model, p, s, e, w, None))(
+            positions, scales, entries, weights
+        )
+    return jax.vmap(lambda p, s, e, w, t: _match_votes(model, p, s, e, w, t))(
+        positions, scales, entries, weights, orientations
     )
 
 
 def cast_votes_loop(
-    model: AISMModel, positions, scales, entries, weights
+    model: AISMModel, positions, scales, entries, weights, orientations=None
 ) -> tuple[np.ndarray, ...]:
-    """Plain-Python reference of `cast_votes` (one match and one occurrence at a time)."""
+    """Plain-Python reference of `cast_votes` (one match, occurrence and outline vertex at
+    a time)."""
     boxes_rel = np.asarray(model.occurrence_boxes)
     occ_scales = np.asarray(model.occurrence_scales)
+    offsets = np.asarray(model.occurrence_offsets)
+    deltas = np.asarray(model.occurrence_angles)
+    outline_ids = np.asarray(model.occurrence_outlines)
+    outlines = np.asarray(model.outlines)
     counts = np.asarray(model.occurrence_counts)
     entry_w = np.asarray(model.entry_weights)
     m, o = len(entries), boxes_rel.shape[1]
     points = np.zeros((m, o, 3))
     boxes = np.zeros((m, o, 4))
     out_w = np.zeros((m, o))
+    angles = np.zeros((m, o))
     for i in range(m):
         e = int(entries[i])
         px, py = float(positions[i][0]), float(positions[i][1])
         s = float(scales[i])
         for j in range(o):
-            b = boxes_rel[e, j]
-            box = [px + b[0] * s, py + b[1] * s, px + b[2] * s, py + b[3] * s]
+            r = s / occ_scales[e, j]
+            if orientations is None:
+                b = boxes_rel[e, j]
+                box = [px + b[0] * s, py + b[1] * s, px + b[2] * s, py + b[3] * s]
+                cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
+            else:
+                t = float(orientations[i])
+                ux, uy = offsets[e, j]
+                cx = px + s * (np.cos(t) * ux - np.sin(t) * uy)
+                cy = py + s * (np.sin(t) * ux + np.cos(t) * uy)
+                phi = t - deltas[e, j]
+                phi = (phi + np.pi) % (2 * np.pi) - np.pi
+                angles[i, j] = phi
+                xs, ys = [], []
+                for qx, qy in outlines[outline_ids[e, j]]:
+                    xs.append(np.cos(phi) * qx - np.sin(phi) * qy)
+                    ys.append(np.sin(phi) * qx + np.cos(phi) * qy)
+                box = [cx + r * min(xs), cy + r * min(ys), cx + r * max(xs), cy + r * max(ys)]
             boxes[i, j] = box
-            points[i, j] = [
-                (box[0] + box[2]) / 2,
-                (box[1] + box[3]) / 2,
-                np.log(s / occ_scales[e, j]),
-            ]
+            points[i, j] = [cx, cy, np.log(r)]
             if j < counts[e]:
                 out_w[i, j] = float(weights[i]) * entry_w[e] / counts[e]
-    return points, boxes, out_w
+    return points, boxes, out_w, angles
 
 
 class Modes(NamedTuple):
-    """Result of `mean_shift`: `points (S, 3)` converged modes, `scores (S,)` vote weight in
-    each mode's kernel, `boxes (S, 4)` weighted mean box of those votes, `support (S, V)`."""
+    """Result of `mean_shift`: `points (S, D)` converged modes (D = 3, or 4 with the
+    rotation), `scores (S,)` vote weight in each mode's kernel, `boxes (S, 4)` weighted
+    mean box of those votes, `support (S, V)`."""
 
-    points: Float[Array, "s 3"]
+    points: Float[Array, "s d"]
     scores: Float[Array, " s"]
     boxes: Float[Array, "s 4"]
     support: Array
 
 
-def _in_kernel(points, mode, radius, scale_radius):
+def _in_kernel(points, mode, radius, scale_radius, angle_radius):
     h = radius * jnp.exp(mode[2])
     d = ((points[:, 0] - mode[0]) / h) ** 2 + ((points[:, 1] - mode[1]) / h) ** 2
     d = d + ((points[:, 2] - mode[2]) / scale_radius) ** 2
+    if points.shape[1] == 4:
+        d = d + (_wrap(points[:, 3] - mode[3]) / angle_radius) ** 2
     return d <= 1.0
 
 
 @functools.partial(jax.jit, static_argnames=("iterations",))
 def mean_shift(
-    points: Float[Array, "v 3"],
+    points: Float[Array, "v d"],
     boxes: Float[Array, "v 4"],
     weights: Float[Array, " v"],
-    seeds: Float[Array, "s 3"],
+    seeds: Float[Array, "s d"],
     radius: Float[Array, ""],
     scale_radius: Float[Array, ""],
     iterations: int = 10,
+    angle_radius: Float[Array, ""] | None = None,
 ) -> Modes:
-    """Mean-shift in (x, y, log s) with a scale-adaptive ball kernel, from every seed.
+    """Mean-shift in (x, y, log s), or (x, y, log s, phi) with phi circular, with a
+    scale-adaptive ball kernel, from every seed.
 
     The kernel around a mode `(x, y, l)` is the ellipsoid `((x_v - x) / (r e^l))^2 +
     ((y_v - y) / (r e^l))^2 + ((l_v - l) / r_s)^2 <= 1`: its spatial radius grows with the
-    object's scale e^l (the balloon estimator of the ISM). Each step moves the mode to the
-    weighted mean of the votes inside; a mode with no vote inside stays.
+    object's scale e^l (the balloon estimator of the ISM). With a fourth coordinate phi
+    (points and seeds `(., 4)`) the term `(wrap(phi_v - phi) / r_phi)^2` is added, wrap
+    to [-pi, pi). Each step moves the mode to the weighted mean of the votes inside (phi:
+    their circular mean); a mode with no vote inside stays.
 
     **Arguments:**
 
-    - `points`, `boxes`, `weights`: the votes (`Votes` fields).
-    - `seeds`: `(S, 3)` starting points.
+    - `points`, `boxes`, `weights`: the votes (`Votes` fields; phi as a fourth column of
+      `points` for the 4-D search).
+    - `seeds`: `(S, D)` starting points.
     - `radius`: spatial radius at relative scale 1 (pixels); `scale_radius`: in log s.
     - `iterations`: mean-shift steps (static).
+    - `angle_radius`: kernel radius in phi (radians); needed when D = 4.
 
     **Returns:**
 
     `Modes` (points, scores, boxes, support).
     """
+    d = points.shape[1]
+    if d not in (3, 4) or seeds.shape[1] != d:
+        raise ValueError(
+            f"points, seeds: expected 3 or 4 columns each, got {points.shape}, {seeds.shape}"
+        )
+    if d == 4 and angle_radius is None:
+        raise ValueError("angle_radius: needed for 4-D points (x, y, log s, phi)")
 
     def one(seed):
         def step(_, mode):
-            inside = _in_kernel(points, mode, radius, scale_radius)
+            inside = _in_kernel(points, mode, radius, scale_radius, angle_radius)
             w = jnp.where(inside, weights, jnp.zeros_like(weights))
             total = jnp.sum(w)
-            new = jnp.sum(w[:, None] * points, axis=0) / jnp.where(total > 0, total, 1.0)
+            safe = jnp.where(total > 0, total, 1.0)
+            new = jnp.sum(w[:, None] * points[:, :3], axis=0) / safe
+            if d == 4:
+                dphi = _wrap(points[:, 3] - mode[3])
+                shift = jnp.arctan2(jnp.sum(w * jnp.sin(dphi)), jnp.sum(w * jnp.cos(dphi)))
+                new = jnp.concatenate([new, _wrap(mode[3:] + shift)])
             return jnp.where(total > 0, new, mode)
 
         mode = jax.lax.fori_loop(0, iterations, step, seed)
-        inside = _in_kernel(points, mode, radius, scale_radius) & (weights > 0)
+        inside = _in_kernel(points, mode, radius, scale_radius, angle_radius) & (weights > 0)
         w = jnp.where(inside, weights, jnp.zeros_like(weights))
         total = jnp.sum(w)
         box = jnp.sum(w[:, None] * boxes, axis=0) / jnp.where(total > 0, total, 1.0)
@@ -164,33 +249,50 @@ def mean_shift(
 
 
 def strongest_bins(
-    points: np.ndarray, weights: np.ndarray, radius: float, scale_radius: float, n: int
+    points: np.ndarray,
+    weights: np.ndarray,
+    radius: float,
+    scale_radius: float,
+    n: int,
+    angle_radius: float | None = None,
 ) -> np.ndarray:
     """Seeds for `mean_shift`: the weighted means of the `n` heaviest bins of a histogram
-    of the votes, with bins of side `radius * s` in x, y (s the bin's scale) and
-    `scale_radius` in log s.
+    of the votes, with bins of side `radius * s` in x, y (s the bin's scale),
+    `scale_radius` in log s and, for 4-D points (x, y, log s, phi), `angle_radius` in phi
+    (the seed's phi the bin's circular mean).
 
     **Returns:**
 
-    `(min(n, bins), 3)` seeds, heaviest first.
+    `(min(n, bins), D)` seeds, heaviest first.
     """
+    d = points.shape[1]
+    if d == 4 and angle_radius is None:
+        raise ValueError("angle_radius: needed for 4-D points (x, y, log s, phi)")
     keep = weights > 0
     p, w = points[keep], weights[keep]
     if p.shape[0] == 0:
-        return np.zeros((0, 3))
+        return np.zeros((0, d))
     lb = np.floor(p[:, 2] / scale_radius).astype(np.int64)
     cell = radius * np.exp((lb + 0.5) * scale_radius)
     xb = np.floor(p[:, 0] / cell).astype(np.int64)
     yb = np.floor(p[:, 1] / cell).astype(np.int64)
-    keys = np.stack([lb, xb, yb], axis=1)
+    cols = [lb, xb, yb]
+    if d == 4:
+        n_phi = max(1, int(np.floor(2 * np.pi / angle_radius)))
+        cols.append(np.floor((p[:, 3] + np.pi) / (2 * np.pi) * n_phi).astype(np.int64) % n_phi)
+    keys = np.stack(cols, axis=1)
     uniq, inverse = np.unique(keys, axis=0, return_inverse=True)
     inverse = inverse.reshape(-1)
     mass = np.bincount(inverse, weights=w, minlength=uniq.shape[0])
     top = np.argsort(-mass, kind="stable")[:n]
-    seeds = np.zeros((top.shape[0], 3))
-    for d in range(3):
-        sums = np.bincount(inverse, weights=w * p[:, d], minlength=uniq.shape[0])
-        seeds[:, d] = sums[top] / mass[top]
+    seeds = np.zeros((top.shape[0], d))
+    for k in range(3):
+        sums = np.bincount(inverse, weights=w * p[:, k], minlength=uniq.shape[0])
+        seeds[:, k] = sums[top] / mass[top]
+    if d == 4:
+        sin = np.bincount(inverse, weights=w * np.sin(p[:, 3]), minlength=uniq.shape[0])
+        cos = np.bincount(inverse, weights=w * np.cos(p[:, 3]), minlength=uniq.shape[0])
+        seeds[:, 3] = np.arctan2(sin[top], cos[top])
     return seeds
 
 
