@@ -5,10 +5,11 @@ default binning (552 x 672) and one view at the detector's full 2208 x 2688 pixe
 same line integrals with the NumPy implementation (`xrayjax.sim._reference`, same windows,
 float64) on a few views, timing both in the same run. Prints compile time, warm medians and
 ratios. `--small` renders fewer, smaller views. `--realism` also compares default bags with
-the GDXray baggage scenes of `$XRAYJAX_GDXRAY` (figure to outputs/, never committed);
+the GDXray baggage scenes of `$XRAYJAX_GDXRAY` (a figure with GDXray images to outputs/,
+never committed, and docs/twin_realism.png: procedural twin bags and the statistics only);
 `--figure` writes docs/twin_sequence.png (twin images only).
 
-    python benchmarks/twin.py [--small] [--realism] [--figure]
+    python benchmarks/twin.py [--small] [--realism | --realism-only] [--figure]
 """
 
 import argparse
@@ -286,7 +287,60 @@ def _figure(real, twin, groups):
     axes[1, 3].tick_params(axis="x", rotation=20)
     fig.tight_layout()
     fig.savefig(out, dpi=80)
+    plt.close(fig)
     print(f"figure: {out} (contains GDXray images: never commit it)")
+    _realism_figure(twin, groups)
+
+
+def _realism_figure(twin, groups, path="docs/twin_realism.png"):
+    """Twin bags (procedural textures only) beside the bag-region statistics of every set.
+
+    GDXray enters as numbers only (histogram shares, ratios, densities): no GDXray pixels.
+    """
+    import matplotlib.pyplot as plt
+
+    shown = [(name, image) for name, image in twin if name.startswith("twin procedural")][:2]
+    fig, axes = plt.subplots(1, 5, figsize=(22, 4.6), width_ratios=(1.2, 1.2, 1.3, 1.3, 0.9))
+    for ax, (name, image) in zip(axes[:2], shown, strict=True):
+        ax.imshow(image, cmap="gray", vmin=0, vmax=255)
+        ax.set_title(name)
+        ax.axis("off")
+    width = 256 // HISTOGRAM_BINS
+    centres = np.arange(width / 2, 256, width)
+    ref = groups["GDXray"]["histogram"]
+    colors = dict(zip(groups, ("k", "tab:blue", "tab:orange"), strict=False))
+    for name, st in groups.items():
+        axes[2].plot(centres, st["histogram"], marker="o", label=name, color=colors.get(name))
+        if name != "GDXray":
+            ratio = st["histogram"] / np.maximum(ref, 1e-9)
+            axes[3].plot(centres, ratio, marker="o", label=name, color=colors.get(name))
+    axes[2].set_title(f"gray levels of the bag region ({HISTOGRAM_BINS} bins)")
+    axes[2].set_xlabel("gray level")
+    axes[2].set_ylabel("share of bag pixels")
+    axes[2].legend()
+    axes[3].axhspan(1 / 1.5, 1.5, color="0.9", label="within 1.5x")
+    axes[3].axhline(1.0, color="0.5", lw=0.8)
+    axes[3].set_yscale("log")
+    ticks = (0.4, 0.5, 2 / 3, 1.0, 1.5, 2.0, 2.5)
+    axes[3].set_yticks(ticks, [f"{t:.2g}" for t in ticks])
+    axes[3].minorticks_off()
+    axes[3].set_ylim(0.33, 3.0)
+    axes[3].set_title("twin share / GDXray share, per bin")
+    axes[3].set_xlabel("gray level")
+    axes[3].legend()
+    names = list(groups)
+    kp = [groups[n]["keypoints_per_10k"] for n in names]
+    nb = [groups[n]["near_black"] for n in names]
+    x = np.arange(len(names))
+    axes[4].bar(x - 0.2, np.asarray(kp) / kp[0], 0.4, label="SIFT keypoints / area (rel.)")
+    axes[4].bar(x + 0.2, np.asarray(nb) / nb[0], 0.4, label="near-black share (rel.)")
+    axes[4].set_xticks(x, [n.replace("twin ", "twin\n") for n in names])
+    axes[4].set_title("relative to GDXray")
+    axes[4].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=65)
+    plt.close(fig)
+    print(f"figure: {path} (twin images of procedural bags and statistics only)")
 
 
 def figure(path: str = "docs/twin_sequence.png") -> None:
@@ -328,6 +382,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--small", action="store_true", help="fewer, smaller views")
     parser.add_argument("--realism", action="store_true", help="compare with GDXray scenes")
+    parser.add_argument(
+        "--realism-only", action="store_true", help="the GDXray comparison without the timings"
+    )
     parser.add_argument("--figure", action="store_true", help="write docs/twin_sequence.png")
     parser.add_argument("--fit-tone", action="store_true", help="fit Rig.tone to GDXray")
     parser.add_argument(
@@ -342,6 +399,9 @@ def main() -> None:
         return
     if args.bags:
         bags(small=args.small)
+        return
+    if args.realism_only:
+        realism(3 if args.small else 12)
         return
     benchmark(args.small)
     if args.realism:
