@@ -14,7 +14,9 @@ def test_simulate_round_trip_through_the_gdxray_reader(tmp_path, capsys):
     args = ["simulate", "--views", "3", "--step-deg", "5", "--binning", "16", "--seed", "4"]
     args += ["--clutter", "2", "--textures", "procedural", "--series", "B9002"]
     assert main(args + ["--out", str(tmp_path / "Baggages")]) == 0
-    assert "wrote 3 images" in capsys.readouterr().out
+    captured = capsys.readouterr()
+    assert "wrote 3 images" in captured.out
+    assert "rendering" in captured.err and "3/3" in captured.err  # the progress bar (tqdm)
     data = GDXray(tmp_path)
     assert data.series("Baggages") == ["B9002"]
     assert data.image_numbers("B9002") == [1, 2, 3]
