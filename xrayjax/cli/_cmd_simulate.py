@@ -41,8 +41,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--textures",
         choices=("auto", "procedural", "gdxray"),
         default="auto",
-        help="threat attenuation: procedural, from GDXray training crops, or auto (GDXray "
-        "when XRAYJAX_GDXRAY is set)",
+        help="textures of the threat and clutter: procedural, from GDXray (the threat from "
+        "training crops, part of the clutter from baggage scenes), or auto (GDXray when "
+        "XRAYJAX_GDXRAY is set)",
     )
     parser.add_argument(
         "--relief",
