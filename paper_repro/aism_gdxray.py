@@ -9,9 +9,13 @@ Protocols (every score is on data the scored model did not see):
   known revolver box. The bag's own pistol is "don't care" there: detections overlapping
   its box are dropped before scoring.
 - Pistols: the scenes B0009, B0011, B0014, B0016, B0017 (one image each, ground truth of
-  that image). Leave one scene out: the handgun model is trained on the revolver training
-  crops plus the pistol crops of the four other scenes (with rotated copies), with the
-  backgrounds of those four scenes as negatives, and scored on the fifth.
+  that image). Leave one scene out: for each held-out scene, of the four others one (the
+  next in the list, cyclically) is the fold's calibration scene and three are its
+  negatives. The handgun model is trained on the revolver training crops plus the pistol
+  crops of the four other scenes (with rotated copies), with the backgrounds of the three
+  negative scenes as negatives; its threshold comes from the calibration scene's
+  background (a bag the model has not seen as a negative, like the held-out one), and it
+  is scored on the held-out scene.
 - Razor blades: B0051 and B0081 crops, even-numbered train, odd-numbered composited into
   the bags (the bag's pistol counts as background: firing there is a false alarm).
 - B0044_0001 (the revolver in a bad pose, 2688 x 2208, no ground truth here) and B0042
@@ -19,11 +23,19 @@ Protocols (every score is on data the scored model did not see):
 
 Score threshold, per model: a false-alarm-rate calibration (`threshold_from_negatives`) on
 the bag images without the composited object (the revolver model: the five bags, their
-pistols ignored; each pistol fold: its four training scenes, their pistols ignored; the
-razor model: the five bags), at `FALSE_ALARMS_PER_IMAGE`. That rate, the codebook size and
-the merging of overlapping modes were chosen on development composites (`--seed 2`: other
-places, sizes and crops drawn than the test composites of the default `--seed 1`); the
-pistol folds have no development split.
+pistols ignored; each pistol fold: its calibration scene, its pistol ignored, so that with
+one image the threshold lies just above its strongest false alarm; the razor model: the
+five bags), at `FALSE_ALARMS_PER_IMAGE`. The revolver and razor calibrations use bags that
+are also those models' training negatives (optimistic). That rate, the codebook size, the
+merging of overlapping modes and the voting (`VOTING`) were chosen on development
+composites (`--seed 2`: other places, sizes and crops drawn than the test composites of
+the default `--seed 1`); the pistol folds have no development split.
+
+Voting (`VOTING`, chosen on the development composites): rotation-aware
+(`DetectConfig.rotation_voting`) for the handguns, scale-only for the razor blade. The other
+voting is scored too and listed after the tables: for the razor blade with the same model,
+for the handguns with models whose pistol crops also have 45-degree copies
+(`PISTOL_CROP_ANGLES`, the recipe that suited scale-only voting).
 
 Writes `paper_repro/results/aism_gdxray.md`, `.csv` and `.json` (numbers only; figures of
 GDXray images go to `paper_repro/results/gdxray/`, never into the repository).
@@ -61,6 +73,15 @@ RESULTS = pathlib.Path(__file__).resolve().parent / "results"
 # (chosen on the development composites).
 FALSE_ALARMS_PER_IMAGE = 0.2
 DEV_SEED = 2
+# Voting of each object's tables, chosen on the development composites (the other voting
+# is listed after the tables): rotation-aware for the handguns, scale-only for the razor
+# blade (on which rotation-aware voting scored lower).
+VOTING = {"handgun": "rotation", "razor": "scale"}
+# In-plane rotations (degrees) of the pistol crops cut from the scenes, per voting. The
+# 45-degree copies (on an edge-replicated canvas, whose whole area the training then takes
+# for the object) helped scale-only voting; with rotation-aware voting their outlines give
+# far too large boxes, and the model's own rotated views (`TrainConfig.rotations`) suffice.
+PISTOL_CROP_ANGLES = {"rotation": (0.0,), "scale": (0.0, 45.0)}
 
 
 def composite(bag: np.ndarray, crop: np.ndarray, size: float, rng: np.random.Generator, avoid=None):
@@ -190,14 +211,21 @@ def main(argv=None) -> int:
             scenes[s] = (data.load_image(s, k), data.ground_truth(s)[k])
     # Codebook of 4000 words (chosen on the development composites over 2000).
     train_cfg = TrainConfig(rotations=(0.0, 90.0, 180.0, 270.0), flip=True, codebook_size=4000)
-    det_cfg = DetectConfig()
+    variants = {
+        "rotation": DetectConfig(rotation_voting=True),
+        "scale": DetectConfig(rotation_voting=False),
+    }
+    other = {"rotation": "scale", "scale": "rotation"}
     report: dict = {
         "seed": args.seed,
-        "detect_config": dataclasses.asdict(det_cfg),
+        "voting": VOTING,
+        "pistol_crop_angles": PISTOL_CROP_ANGLES,
+        "detect_configs": {k: dataclasses.asdict(v) for k, v in variants.items()},
         "train_config": train_cfg.to_json(),
         "false_alarms_per_image": FALSE_ALARMS_PER_IMAGE,
     }
     tables, sweeps, thresholds_used = {}, {}, {}
+    other_tables, other_thresholds = {}, {}
     thresholds = [0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0]
 
     def background_of(image, boxes):
@@ -206,20 +234,32 @@ def main(argv=None) -> int:
             mask[max(y1, 0) : y2 + 1, max(x1, 0) : x2 + 1] = False
         return image, mask
 
-    def pistol_crops(names):
+    def pistol_crops(names, voting):
         out = []
         for s in names:
             image, boxes = scenes[s]
             for x1, y1, x2, y2 in np.round(boxes).astype(int):
-                out.extend(rotated_copies(image[max(y1, 0) : y2 + 1, max(x1, 0) : x2 + 1], (0, 45)))
+                crop = image[max(y1, 0) : y2 + 1, max(x1, 0) : x2 + 1]
+                out.extend(rotated_copies(crop, PISTOL_CROP_ANGLES[voting]))
         return out
 
-    def calibrated(model, names, ignore_pistols):
+    def handgun_models(pistol_scenes, negative_scenes):
+        """One handgun model per voting (each with its pistol-crop recipe)."""
+        return {
+            v: train_aism(
+                revolver_train + pistol_crops(pistol_scenes, v),
+                train_cfg,
+                negatives=[background_of(*scenes[s]) for s in negative_scenes],
+            )
+            for v in variants
+        }
+
+    def calibrated(model, names, ignore_pistols, voting):
         """The model's threshold from its false alarms on the bag images `names`."""
         return threshold_from_negatives(
             model,
             [scenes[s][0] for s in names],
-            det_cfg,
+            variants[voting],
             FALSE_ALARMS_PER_IMAGE,
             ignore=[scenes[s][1] for s in names] if ignore_pistols else None,
         ).threshold
@@ -227,39 +267,44 @@ def main(argv=None) -> int:
     def above(dets, t):
         return [(b[s >= t], s[s >= t]) for b, s in dets]
 
+    def at_zero(voting):
+        return dataclasses.replace(variants[voting], threshold=0.0)
+
     # Revolver: one handgun model (revolver crops + all pistol crops; backgrounds negative).
+    main_v, other_v = VOTING["handgun"], other[VOTING["handgun"]]
     t0 = time.time()
-    revolver_model = train_aism(
-        revolver_train + pistol_crops(scenes),
-        train_cfg,
-        negatives=[background_of(*scenes[s]) for s in scenes],
-    )
-    report["revolver_train_s"] = time.time() - t0
-    t_rev = calibrated(revolver_model, list(scenes), ignore_pistols=True)
-    thresholds_used["revolver"] = t_rev
-    dets, gts = [], []
+    models = handgun_models(list(scenes), list(scenes))
+    report["revolver_train_s"] = (time.time() - t0) / len(models)
+    t_rev = {v: calibrated(models[v], list(scenes), True, v) for v in variants}
+    thresholds_used["revolver"] = t_rev[main_v]
+    other_thresholds["revolver"] = t_rev[other_v]
+    dets = {v: [] for v in variants}
+    gts = []
     bags = list(scenes)
     for i in range(n_composites):
         bag_name = bags[i % len(bags)]
         bag, pistol = scenes[bag_name]
         crop = revolver_test[int(rng.integers(len(revolver_test)))]
         image, box = composite(bag, crop, float(rng.uniform(150, 230)), rng, pistol)
-        d = detect(revolver_model, image, dataclasses.replace(det_cfg, threshold=0.0))
-        dets.append(drop_dont_care(d, pistol))
+        for v in variants:
+            dets[v].append(drop_dont_care(detect(models[v], image, at_zero(v)), pistol))
         gts.append(box[None, :])
         if i < 6:
-            b, s = dets[-1]
-            keep = s >= t_rev
+            b, s = dets[main_v][-1]
+            keep = s >= t_rev[main_v]
             draw(figures / f"revolver_composite_{i}.png", image, b[keep], s[keep], gts[-1])
-    tables["revolver (held-out crops in bags)"] = evaluate(above(dets, t_rev), gts, THETAS)
-    sweeps["revolver"] = sweep(dets, gts, thresholds)
+    name = "revolver (held-out crops in bags)"
+    tables[name] = evaluate(above(dets[main_v], t_rev[main_v]), gts, THETAS)
+    other_tables[name] = evaluate(above(dets[other_v], t_rev[other_v]), gts, THETAS)
+    sweeps["revolver"] = sweep(dets[main_v], gts, thresholds)
 
     # B0044 (bad pose, full size) and B0042 shown.
     for s, k in (("B0044", 1), ("B0042", 1)):
         if k in data.image_numbers(s):
             image = data.load_image(s, k)
+            cfg = dataclasses.replace(variants[main_v], threshold=t_rev[main_v])
             t0 = time.time()
-            d = detect(revolver_model, image, dataclasses.replace(det_cfg, threshold=t_rev))
+            d = detect(models[main_v], image, cfg)
             report[f"{s}_detect_s"] = time.time() - t0
             report[f"{s}_detections"] = {
                 "boxes": d.boxes.round(1).tolist(),
@@ -267,56 +312,70 @@ def main(argv=None) -> int:
             }
             draw(figures / f"{s}_{k:04d}.png", image, d.boxes, d.scores)
 
-    # Pistols, leave one scene out.
-    dets, gts, kept = [], [], []
+    # Pistols, leave one scene out; each fold calibrated on a scene it did not see as a
+    # negative.
+    raw, gts = [], []
+    kept = {v: [] for v in variants}
     names = list(scenes)
     n_loo = len(names) if not args.small else min(2, len(names))
-    fold_thresholds = {}
-    for held in names[:n_loo]:
+    fold_thresholds = {v: {} for v in variants}
+    calibration_scenes = {}
+    for j, held in enumerate(names[:n_loo]):
         others = [s for s in names if s != held]
-        model = train_aism(
-            revolver_train + pistol_crops(others),
-            train_cfg,
-            negatives=[background_of(*scenes[s]) for s in others],
-        )
-        t_fold = calibrated(model, others, ignore_pistols=True)
-        fold_thresholds[held] = t_fold
+        calib = names[(j + 1) % len(names)]
+        calibration_scenes[held] = calib
+        models = handgun_models(others, [s for s in others if s != calib])
         image, boxes = scenes[held]
-        d = detect(model, image, dataclasses.replace(det_cfg, threshold=0.0))
-        dets.append((d.boxes, d.scores))
-        kept.append(above([(d.boxes, d.scores)], t_fold)[0])
+        for v in variants:
+            t_fold = calibrated(models[v], [calib], True, v)
+            fold_thresholds[v][held] = t_fold
+            d = detect(models[v], image, at_zero(v))
+            kept[v].append(above([(d.boxes, d.scores)], t_fold)[0])
+            if v == main_v:
+                raw.append((d.boxes, d.scores))
         gts.append(boxes)
-        draw(figures / f"pistol_{held}.png", image, *kept[-1], boxes)
-    thresholds_used["pistols"] = fold_thresholds
-    tables["pistols (leave one scene out)"] = evaluate(kept, gts, THETAS)
-    sweeps["pistols"] = sweep(dets, gts, thresholds)
+        draw(figures / f"pistol_{held}.png", image, *kept[main_v][-1], boxes)
+    thresholds_used["pistols"] = fold_thresholds[main_v]
+    other_thresholds["pistols"] = fold_thresholds[other_v]
+    report["pistol_calibration_scenes"] = calibration_scenes
+    name = "pistols (leave one scene out)"
+    tables[name] = evaluate(kept[main_v], gts, THETAS)
+    other_tables[name] = evaluate(kept[other_v], gts, THETAS)
+    sweeps["pistols"] = sweep(raw, gts, thresholds)
 
-    # Razor blades.
+    # Razor blades (one model; both votings).
     # 2000 words: the larger codebook did not help the razor blade on the development run.
+    main_r, other_r = VOTING["razor"], other[VOTING["razor"]]
     razor_cfg = dataclasses.replace(train_cfg, object_size=80.0, codebook_size=2000)
     razor_model = train_aism(
         razor_train, razor_cfg, negatives=[background_of(*scenes[s]) for s in scenes]
     )
-    t_razor = calibrated(razor_model, list(scenes), ignore_pistols=False)
-    thresholds_used["razor"] = t_razor
-    dets, gts = [], []
+    t_razor = {v: calibrated(razor_model, list(scenes), False, v) for v in variants}
+    thresholds_used["razor"] = t_razor[main_r]
+    other_thresholds["razor"] = t_razor[other_r]
+    dets = {v: [] for v in variants}
+    gts = []
     for i in range(n_composites):
         bag, pistol = scenes[bags[i % len(bags)]]
         crop = razor_test[int(rng.integers(len(razor_test)))]
         image, box = composite(bag, crop, float(rng.uniform(60, 100)), rng, pistol)
-        d = detect(razor_model, image, dataclasses.replace(det_cfg, threshold=0.0))
-        dets.append((d.boxes, d.scores))
+        for v in variants:
+            d = detect(razor_model, image, at_zero(v))
+            dets[v].append((d.boxes, d.scores))
         gts.append(box[None, :])
         if i < 4:
-            keep = d.scores >= t_razor
-            draw(
-                figures / f"razor_composite_{i}.png", image, d.boxes[keep], d.scores[keep], gts[-1]
-            )
-    tables["razor blades (held-out crops in bags)"] = evaluate(above(dets, t_razor), gts, THETAS)
-    sweeps["razor"] = sweep(dets, gts, thresholds)
+            b, s = dets[main_r][-1]
+            keep = s >= t_razor[main_r]
+            draw(figures / f"razor_composite_{i}.png", image, b[keep], s[keep], gts[-1])
+    name = "razor blades (held-out crops in bags)"
+    tables[name] = evaluate(above(dets[main_r], t_razor[main_r]), gts, THETAS)
+    other_tables[name] = evaluate(above(dets[other_r], t_razor[other_r]), gts, THETAS)
+    sweeps["razor"] = sweep(dets[main_r], gts, thresholds)
 
     report["thresholds"] = thresholds_used
     report["tables"] = {k: v.as_dict() for k, v in tables.items()}
+    report["other_voting_thresholds"] = other_thresholds
+    report["other_voting_tables"] = {k: v.as_dict() for k, v in other_tables.items()}
     report["threshold_sweeps"] = sweeps
     report["small"] = bool(args.small)
     report["runtime_s"] = time.time() - t_start
@@ -331,23 +390,45 @@ def main(argv=None) -> int:
         if args.seed == 1
         else f"development composites (seed {args.seed}; the pistol folds are the test ones)"
     )
-    pistol_t = ", ".join(f"{s} {t:.2f}" for s, t in fold_thresholds.items())
+    pistol_t = ", ".join(
+        f"{s} {t:.2f} (from {calibration_scenes[s]})" for s, t in fold_thresholds[main_v].items()
+    )
+
+    def fp_line(tabs):
+        return "; ".join(
+            f"{k.split(' (')[0]} " + "/".join(f"{fp / v.n_images:.2f}" for fp in v.false_positives)
+            for k, v in tabs.items()
+        )
+
     lines = [
         "# AISM single-view detection on GDXray (Pr / Re / F1 in %, eq. 8)",
         "",
-        f"{split.capitalize()}. Score threshold of each model from its false alarms on the bag "
+        f"{split.capitalize()}. Voting: {VOTING['handgun']} for the handguns (revolver, "
+        f"pistols), {VOTING['razor']} for the razor blade (`rotation`: rotation-aware, "
+        "`scale`: scale only). "
+        f"Score threshold of each model from its false alarms on the bag "
         f"images without the composited object, at {FALSE_ALARMS_PER_IMAGE:g} false alarms per "
-        f"image (`threshold_from_negatives`): revolver {t_rev:.2f}, razor blade {t_razor:.2f}, "
-        f"pistol folds {pistol_t}; "
+        f"image (`threshold_from_negatives`): revolver {thresholds_used['revolver']:.2f}, "
+        f"razor blade {thresholds_used['razor']:.2f}, "
+        f"pistol folds {pistol_t}, each from its fold's calibration scene; "
         f"{'--small run; ' if args.small else ''}runtime {report['runtime_s']:.0f} s.",
         "",
         format_table(tables),
-        "False alarms per image (a_o > 0.3 / 0.4 / 0.5): "
-        + "; ".join(
-            f"{k.split(' (')[0]} " + "/".join(f"{fp / v.n_images:.2f}" for fp in v.false_positives)
-            for k, v in tables.items()
+        "False alarms per image (a_o > 0.3 / 0.4 / 0.5): " + fp_line(tables) + ".",
+        "",
+        "For comparison, the other voting (handguns: scale, with their pistol-crop recipe "
+        f"{PISTOL_CROP_ANGLES['scale']}; razor blade: rotation, same model), calibrated the same "
+        "way (thresholds: "
+        + ", ".join(
+            f"{k} {v:.2f}"
+            if not isinstance(v, dict)
+            else f"{k} " + "/".join(f"{x:.2f}" for x in v.values())
+            for k, v in other_thresholds.items()
         )
-        + ".",
+        + "):",
+        "",
+        format_table(other_tables),
+        "False alarms per image: " + fp_line(other_tables) + ".",
         "",
         "F1 at a_o > 0.5 against a fixed score threshold (not used above; this shows how "
         "poorly one absolute threshold suits every object):",
