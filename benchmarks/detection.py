@@ -1,8 +1,9 @@
 """Timing of AISM detection on a full-size 2688 x 2208 view.
 
 Side by side in one run: OpenCV SIFT alone on the full image (the baseline), the whole
-`detect` (which works at its fixed pixel scale), and the voting stage: `cast_votes`
-(vmapped, jitted) against the plain-Python reference `cast_votes_loop` on the same matches.
+`detect` (which works at its fixed pixel scale) with rotation-aware and with scale-only
+voting, and the voting stage of each: `cast_votes` (vmapped, jitted) against the
+plain-Python reference `cast_votes_loop` on the same matches.
 Uses GDXray B0044_0001 and a model trained on B0049 crops when `XRAYJAX_GDXRAY` is set;
 otherwise a procedurally drawn scene of the same size and a model of its object.
 
@@ -81,40 +82,52 @@ def main() -> None:
     else:
         crops, image, source = _synthetic(rng)
     model = train_aism(crops, TrainConfig(rotations=(0.0, 90.0, 180.0, 270.0), flip=True))
-    config = DetectConfig()
     print(f"image {image.shape[1]}x{image.shape[0]}, {source}; JAX {jax.default_backend()}")
 
     sift = cv2.SIFT_create()
     t_sift = _median_time(lambda: sift.detectAndCompute(image, None), repeats)
-    detect(model, image, config)  # compile
-    t_detect = _median_time(lambda: detect(model, image, config), repeats)
-
-    small, _ = shrink_to(image, config.max_side)
-    feats = model.sift(small)
-    fi, entries, w = match_codebook(model, feats.descriptors, config)
-    args_v = (
-        jnp.asarray(feats.positions[fi], model.occurrence_boxes.dtype),
-        jnp.asarray(feats.scales[fi], model.occurrence_boxes.dtype),
-        jnp.asarray(entries).astype(int),
-        jnp.asarray(w, model.occurrence_boxes.dtype),
-    )
-    jax.block_until_ready(cast_votes(model, *args_v))
-    t_vmap = _median_time(lambda: jax.block_until_ready(cast_votes(model, *args_v)), repeats)
-    np_args = [np.asarray(a) for a in args_v]
-    t_loop = _median_time(lambda: cast_votes_loop(model, *np_args), 1 if args.small else 3)
-
-    print(
-        f"keypoints at the working scale: {feats.n_keypoints}, matches: {fi.shape[0]}, "
-        f"occurrences per word (padded): {model.occurrence_boxes.shape[1]}"
-    )
     print(f"OpenCV SIFT, full image        median {t_sift * 1e3:9.1f} ms  (baseline)")
-    print(
-        f"detect (whole), fixed scale    median {t_detect * 1e3:9.1f} ms  ratio {t_detect / t_sift:5.2f}x SIFT"
-    )
-    print(f"voting, vmap + jit             median {t_vmap * 1e3:9.2f} ms")
-    print(
-        f"voting, Python loop reference  median {t_loop * 1e3:9.1f} ms  ratio {t_loop / t_vmap:7.1f}x vmap"
-    )
+    default = DetectConfig().rotation_voting
+    for rotation in (True, False):
+        config = DetectConfig(rotation_voting=rotation)
+        name = "rotation-aware" if rotation else "scale-only"
+        name += " (default)" if rotation == default else ""
+        detect(model, image, config)  # compile
+        t_detect = _median_time(lambda config=config: detect(model, image, config), repeats)
+
+        small, _ = shrink_to(image, config.max_side)
+        feats = model.sift(small)
+        fi, entries, w = match_codebook(model, feats.descriptors, config)
+        dtype = model.occurrence_boxes.dtype
+        args_v = (
+            jnp.asarray(feats.positions[fi], dtype),
+            jnp.asarray(feats.scales[fi], dtype),
+            jnp.asarray(entries).astype(int),
+            jnp.asarray(w, dtype),
+            jnp.asarray(feats.orientations[fi], dtype) if rotation else None,
+        )
+        jax.block_until_ready(cast_votes(model, *args_v))
+        t_vmap = _median_time(
+            lambda a=args_v: jax.block_until_ready(cast_votes(model, *a)), repeats
+        )
+        np_args = [None if a is None else np.asarray(a) for a in args_v]
+        t_loop = _median_time(lambda a=np_args: cast_votes_loop(model, *a), 1 if args.small else 3)
+
+        print(f"-- {name} voting")
+        print(
+            f"keypoints at the working scale: {feats.n_keypoints}, matches: {fi.shape[0]}, "
+            f"occurrences per word (padded): {model.occurrence_boxes.shape[1]}, "
+            f"outline vertices (padded): {model.outlines.shape[1]}"
+        )
+        print(
+            f"detect (whole), fixed scale    median {t_detect * 1e3:9.1f} ms  "
+            f"ratio {t_detect / t_sift:5.2f}x SIFT"
+        )
+        print(f"voting, vmap + jit             median {t_vmap * 1e3:9.2f} ms")
+        print(
+            f"voting, Python loop reference  median {t_loop * 1e3:9.1f} ms  "
+            f"ratio {t_loop / t_vmap:7.1f}x vmap"
+        )
 
 
 if __name__ == "__main__":
