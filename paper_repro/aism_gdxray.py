@@ -12,7 +12,7 @@ Protocols (every score is on data the scored model did not see):
   that image). Leave one scene out: for each held-out scene, of the four others one (the
   next in the list, cyclically) is the fold's calibration scene and three are its
   negatives. The handgun model is trained on the revolver training crops plus the pistol
-  crops of the four other scenes (with rotated copies), with the backgrounds of the three
+  crops of the four other scenes (`PISTOL_CROP_ANGLES`), with the backgrounds of the three
   negative scenes as negatives; its threshold comes from the calibration scene's
   background (a bag the model has not seen as a negative, like the held-out one), and it
   is scored on the held-out scene.
