@@ -16,6 +16,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--max-side", type=int, default=None, help="working image size (longer side)"
     )
+    parser.add_argument(
+        "--rotation-voting",
+        action="store_true",
+        help="rotation-aware voting: votes also carry the object's in-plane rotation and "
+        "boxes come from the training outline turned by it (for objects at any rotation "
+        "trained on upright crops only)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -45,6 +52,8 @@ def run(args: argparse.Namespace) -> int:
         changes["threshold"] = args.threshold
     if args.max_side is not None:
         changes["max_side"] = args.max_side
+    if args.rotation_voting:
+        changes["rotation_voting"] = True
     config = dataclasses.replace(config, **changes)
     dets = detect(model, image, config)
     result = {

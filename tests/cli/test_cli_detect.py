@@ -1,0 +1,44 @@
+"""`xrayjax detect --rotation-voting`: an upright-trained model boxes a turned object."""
+
+import json
+
+import cv2
+import numpy as np
+
+from xrayjax.cli import main
+from xrayjax.detection import TrainConfig, save, train_aism
+from xrayjax.evaluation import iou
+
+
+def _elongated_crop(seed=0):
+    rng = np.random.default_rng(seed)
+    crop = np.full((120, 320), 225, np.uint8)
+    cv2.fillPoly(
+        crop, [np.array([[20, 40], [300, 25], [290, 95], [140, 100], [30, 80]], np.int32)], 60
+    )
+    for _ in range(25):
+        x, y = int(rng.integers(40, 280)), int(rng.integers(40, 85))
+        cv2.circle(crop, (x, y), int(rng.integers(3, 9)), int(rng.integers(100, 200)), -1)
+    return cv2.GaussianBlur(crop, (3, 3), 0.8)
+
+
+def test_rotation_voting_boxes_a_quarter_turned_object(tmp_path, capsys):
+    crop = _elongated_crop()
+    model = train_aism([crop], TrainConfig(rotations=(0.0,), codebook_size=150))
+    path = tmp_path / "model.npz"
+    save(path, model)
+    turned = cv2.rotate(crop, cv2.ROTATE_90_CLOCKWISE)  # (320, 120): the object stands upright
+    scene = np.full((500, 400), 225, np.uint8)
+    scene[90:410, 140:260] = turned
+    cv2.imwrite(str(tmp_path / "scene.png"), scene)
+    # the object's true box, from its dark pixels in the scene (independent of the detector)
+    ys, xs = np.nonzero(scene < 150)
+    truth = np.array([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1], float)
+    image = str(tmp_path / "scene.png")
+    assert main(["detect", image, "--model", str(path), "--rotation-voting"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["boxes"]) >= 1
+    box = np.array(out["boxes"][0])
+    assert float(iou(box, truth)) > 0.7
+    # the box stands upright like the object (taller than wide)
+    assert box[3] - box[1] > 1.8 * (box[2] - box[0])
