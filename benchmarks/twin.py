@@ -153,12 +153,16 @@ def _real_scenes():
     return real
 
 
-def fit_tone(n_bags: int = 16) -> None:
-    """Fit `Rig.tone` so that procedural bags have the bag-region gray levels of GDXray.
+def fit_tone(n_bags: int = 16, rounds: int = 2) -> None:
+    """Fit `Rig.tone` so that twin bags have the bag-region gray levels of GDXray.
 
     Quantile matching of the mean (over images) cumulative histograms: the twin's optical
     density at each tone knot is mapped to the GDXray gray level of the same dark share.
-    Bags of seeds 300.. (not those of `--realism`), at random stage angles, noise on.
+    Procedural and GDXray-textured bags count equally; the latter are built with the previous
+    round's curve (their clutter's attenuation is read through it), starting from the
+    default. Bags of seeds 300.. (not those of `--realism`), at random stage angles, noise on.
+    `DEFAULT_TONE` is this fit with its three lowest knots raised to 0.060, 0.066, 0.078
+    (chosen on development bags, seeds 400-423: the light fringe of the bags).
     """
     real = _real_scenes()
     if real is None:
@@ -172,23 +176,29 @@ def fit_tone(n_bags: int = 16) -> None:
     )
     flat = sim.Rig(tone=sim.TONE_KNOTS)  # gray = black + (white - black) * I/I0
     knots = np.asarray(sim.TONE_KNOTS)
-    dark_twin = []
-    for seed in range(n_bags):
-        scene = sim.make_bag(jax.random.key(300 + seed), textures="procedural")
-        gamma = 2 * np.pi * ((0.37 * seed) % 1.0)
-        shown = np.asarray(sim.render(scene, flat, gamma, jax.random.key(seed)))
-        # bag region of the linear display (a mask of the fitted display would feed back)
-        mask = sim.bag_mask(np.round(shown).astype(np.uint8))
-        fraction = (shown[mask] - float(flat.black)) / (float(flat.white) - float(flat.black))
-        density = -np.log(np.clip(fraction, 1e-6, None)) / float(flat.gain)
-        dark_twin.append((density[None, :] >= knots[:, None]).mean(1))
-    dark_twin = np.mean(dark_twin, axis=0)  # share of bag pixels at least this dense
-    gray = np.interp(dark_twin, dark_real, levels)  # GDXray gray of the same dark share
-    fraction = (gray - float(flat.black)) / (float(flat.white) - float(flat.black))
-    tone = -np.log(np.clip(fraction, 1e-3, 1.0)) / float(flat.gain)
-    tone[0] = 0.0
-    tone = np.maximum.accumulate(tone) + 1e-3 * np.arange(len(tone))
-    print("tone =", ", ".join(f"{t:.3f}" for t in tone))
+    tone = np.asarray(sim.Rig().tone)
+    for _ in range(rounds):
+        previous = sim.Rig(tone=tuple(tone))
+        dark_twin = []
+        for source in ("procedural", "gdxray"):
+            for seed in range(n_bags):
+                scene = sim.make_bag(jax.random.key(300 + seed), textures=source, rig=previous)
+                gamma = 2 * np.pi * ((0.37 * seed) % 1.0)
+                shown = np.asarray(sim.render(scene, flat, gamma, jax.random.key(seed)))
+                # bag region of the linear display (a mask of the fitted display would feed back)
+                mask = sim.bag_mask(np.round(shown).astype(np.uint8))
+                fraction = (shown[mask] - float(flat.black)) / (
+                    float(flat.white) - float(flat.black)
+                )
+                density = -np.log(np.clip(fraction, 1e-6, None)) / float(flat.gain)
+                dark_twin.append((density[None, :] >= knots[:, None]).mean(1))
+        dark_twin = np.mean(dark_twin, axis=0)  # share of bag pixels at least this dense
+        gray = np.interp(dark_twin, dark_real, levels)  # GDXray gray of the same dark share
+        fraction = (gray - float(flat.black)) / (float(flat.white) - float(flat.black))
+        tone = -np.log(np.clip(fraction, 1e-3, 1.0)) / float(flat.gain)
+        tone[0] = 0.0
+        tone = np.maximum.accumulate(tone) + 1e-3 * np.arange(len(tone))
+        print("tone =", ", ".join(f"{t:.3f}" for t in tone))
 
 
 def realism(n_bags: int = 6) -> None:

@@ -193,7 +193,9 @@ def test_gdxray_crop_threat_keeps_the_crops_attenuation_and_size(gdxray_root):
     rendered_mm2 = (L > 0.04).sum() * pixel_mm**2
     assert rendered_mm2 == pytest.approx(area_mm2, rel=0.1)
     # face-on, gain * tone(line integral) is the crop's display attenuation (saturated too)
-    shown = np.interp(L, np.asarray(sim.TONE_KNOTS), np.asarray(rig.tone))
+    knots, tone = np.asarray(sim.TONE_KNOTS), np.asarray(rig.tone)
+    slope = (tone[-1] - tone[-2]) / (knots[-1] - knots[-2])  # linear beyond the last knot
+    shown = np.interp(L, knots, tone) + slope * np.maximum(L - knots[-1], 0.0)
     inside = L > 0.04
     assert float(rig.gain) * np.percentile(shown[inside], 90) == pytest.approx(
         np.percentile(atten[atten > 0.04], 90), rel=0.1
@@ -234,3 +236,31 @@ def test_real_patch_detail_keeps_dense_items_whole_and_fades_at_the_border():
     w = _taper(96)
     assert w[0] == 0.0 and w[-1] == 0.0 and np.all(w[_TAPER_PX : 96 - _TAPER_PX] == 1.0)
     assert np.allclose(w, w[::-1]) and np.all(np.diff(w[: _TAPER_PX + 1]) > 0)
+
+
+def test_real_patch_density_step_restores_the_scene_gray_over_its_fabric():
+    from xrayjax.sim._bag import _density_step
+
+    rig = sim.Rig()
+    knots = np.asarray(sim.TONE_KNOTS)
+    tone = np.asarray(rig.tone)
+
+    def shown(density):  # displayed density: the tone curve by linear interpolation (NumPy)
+        return np.interp(density, knots, tone)
+
+    rng = np.random.default_rng(0)
+    fabric = rng.uniform(0.0, 1.5, 200)
+    detail = rng.uniform(0.0, 1.2, 200)  # fabric + detail within the knots
+    # the fabric's own optical density, by bisection on the increasing curve
+    lo, hi = np.zeros_like(fabric), np.full_like(fabric, knots[-1])
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        lo, hi = np.where(shown(mid) < fabric, mid, lo), np.where(shown(mid) < fabric, hi, mid)
+    step = _density_step(detail, fabric, rig)
+    np.testing.assert_allclose(shown(lo + step), fabric + detail, atol=1e-9)
+    # a dense fabric needs a larger density step for the same displayed step (concave curve)
+    assert (
+        _density_step(np.array([1.0]), np.array([1.5]), rig)[0]
+        > _density_step(np.array([1.0]), np.array([0.0]), rig)[0]
+    )
+    assert np.all(_density_step(np.zeros(3), np.ones(3), rig) == 0.0)

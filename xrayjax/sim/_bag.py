@@ -453,19 +453,32 @@ _CLUTTER = (
 )
 
 
+def _density_step(detail, fabric, rig):
+    """Optical density that takes `fabric` to `fabric + detail` (display units) under `rig`.
+
+    Under the concave display curve the same displayed step is a larger density step over a
+    dense fabric than over the open beam.
+    """
+    g = float(rig.gain)
+    return np.maximum(invert_tone((fabric + detail) / g, rig) - invert_tone(fabric / g, rig), 0.0)
+
+
 def _real_patches(rng, packer, objs, root, n, rig):
     """Thin slabs whose attenuation is cut from real baggage scenes (items, zips, folds)."""
     from ._materials import material_mu
-    from ._patches import SCENE_MM_PER_PIXEL, gdxray_patches
+    from ._patches import SCENE_MM_PER_PIXEL, _taper, gdxray_patches
 
     thickness = 2.0
     mu = material_mu("polycarbonate", float(rig.energy_kev))
-    for patch in gdxray_patches(root, rng, n):
+    for detail, fabric in gdxray_patches(root, rng, n):
+        rows, cols = detail.shape
+        step = _density_step(detail, fabric, rig)
+        patch = step * _taper(rows)[:, None] * _taper(cols)[None, :]
         half = np.array([patch.shape[1], patch.shape[0]], float) * SCENE_MM_PER_PIXEL / 2
         c = packer.place(float(np.linalg.norm(half)) * 0.6)
         R = _frame_from_normal(rng.normal(0, 0.3, 3) + np.array([0, 1.0, 0]), 0.0)
         R = R @ _rz(rng.choice([0.0, np.pi / 2, np.pi, 1.5 * np.pi]) + rng.normal(0, 0.2))
-        fill = np.maximum(invert_tone(patch / float(rig.gain), rig), 0.0) / (mu * thickness)
+        fill = patch / (mu * thickness)
         objs.append(
             _slab(
                 c, half, thickness, _standard(fill, _LARGE), "polycarbonate", angles_from_matrix(R)

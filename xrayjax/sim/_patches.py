@@ -36,7 +36,7 @@ def _detail(atten: np.ndarray) -> np.ndarray:
 
 @functools.cache
 def _scenes(root: str):
-    """Detail attenuation of each scene (display units) and the pixels a patch may cover."""
+    """Detail and fabric attenuation of each scene (display units), pixels a patch may cover."""
     from xrayjax.data import GDXray
 
     from ._realism import bag_mask
@@ -53,26 +53,29 @@ def _scenes(root: str):
             image = data.load_image(series, k)
             atten = -np.log(np.clip(image.astype(float), 1.0, 255.0) / 255.0)
             detail = _detail(atten)
+            base = np.clip(atten - detail, 0.0, None)
             allowed = bag_mask(image)
             for box in truth.get(k, np.zeros((0, 4))):
                 x1, y1, x2, y2 = (int(round(v)) for v in box)
                 allowed[
                     max(0, y1 - _MARGIN) : y2 + _MARGIN + 1, max(0, x1 - _MARGIN) : x2 + _MARGIN + 1
                 ] = False
-            out.append((series, detail, allowed))
+            out.append((series, detail, base, allowed))
     return tuple(out)
 
 
 def gdxray_patches(root: str | pathlib.Path, rng: np.random.Generator, n: int) -> list:
-    """`n` clutter textures (display-unit attenuation, `(96, 128)`) from real baggage scenes.
+    """`n` clutter textures `(96, 128)` from real baggage scenes, in display units.
 
     Patches lie inside the bag region of GDXray scenes with ground truth, at least 24 px
     away from the threat's box, and hold structure (items, zips, cables, folds). The bag's
-    fabric under the items is removed first (the local minimum of the attenuation over a
-    61 px disc, smoothed), so dense items keep their full attenuation; each patch fades to
-    zero over 16 px at its border (no straight cut edges).
+    fabric under the items (the local minimum of the attenuation over a 61 px disc,
+    smoothed) is split off, so dense items keep their full attenuation. Multiply the
+    patch made from them by `_taper(rows)[:, None] * _taper(cols)[None, :]` so that it fades
+    to zero over 16 px at its border (no straight cut edges).
 
-    **Returns:** a list of `(96, 128)` arrays (empty when no scene is found).
+    **Returns:** a list of `(detail, fabric)` pairs of `(96, 128)` arrays, `-log(g / 255)`
+    of the items above the fabric and of the fabric (empty when no scene is found).
     """
     scenes = _scenes(str(root))
     if not scenes:
@@ -82,7 +85,7 @@ def gdxray_patches(root: str | pathlib.Path, rng: np.random.Generator, n: int) -
     for _ in range(50 * n):
         if len(patches) == n:
             break
-        _, detail, allowed = scenes[rng.integers(len(scenes))]
+        _, detail, base, allowed = scenes[rng.integers(len(scenes))]
         h, w = detail.shape
         if h <= rows or w <= cols:
             continue
@@ -92,9 +95,10 @@ def gdxray_patches(root: str | pathlib.Path, rng: np.random.Generator, n: int) -
         patch = detail[y : y + rows, x : x + cols]
         if np.mean(patch > 0.15) < 0.04:  # nearly empty
             continue
+        fabric = base[y : y + rows, x : x + cols]
         if rng.random() < 0.5:
-            patch = patch[:, ::-1]
-        patches.append(patch * _taper(rows)[:, None] * _taper(cols)[None, :])
+            patch, fabric = patch[:, ::-1], fabric[:, ::-1]
+        patches.append((patch, fabric))
     return patches
 
 

@@ -18,11 +18,12 @@ TONE_KNOTS = (
 )  # fmt: skip
 """Optical densities `-log(I/I0)` at which `Rig.tone` gives the displayed density."""
 
-# Displayed density at TONE_KNOTS, fitted to the gray levels of GDXray baggage scenes
-# (`python benchmarks/twin.py --fit-tone`).
+# Displayed density at TONE_KNOTS, fitted to the gray levels of GDXray baggage scenes on
+# procedural and GDXray-textured bags together (`python benchmarks/twin.py --fit-tone`), the
+# three lowest knots then raised to 0.060, 0.066, 0.078 (the light fringe of the bags).
 DEFAULT_TONE = (
-    0.000, 0.044, 0.052, 0.076, 0.122, 0.184, 0.301, 0.460, 0.598, 0.721, 0.816,
-    0.929, 1.043, 1.290, 1.692, 1.934, 2.046, 2.148, 2.227, 2.473, 3.258,
+    0.000, 0.060, 0.066, 0.078, 0.119, 0.181, 0.295, 0.441, 0.565, 0.669, 0.763,
+    0.855, 0.936, 1.065, 1.374, 1.685, 1.884, 2.039, 2.158, 2.348, 2.825,
 )  # fmt: skip
 
 
@@ -94,7 +95,7 @@ class Rig(eqx.Module):
     photons: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=80000.0)
     blur_mm: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=0.6)
     read_noise: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=0.002)
-    scatter: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=0.02)
+    scatter: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=0.005)
     scatter_mm: Float[Array, ""] = eqx.field(converter=jnp.asarray, default=40.0)
     detector_shape: tuple[int, int] = eqx.field(static=True, default=(2208, 2688))
     binning: int = eqx.field(static=True, default=4)
