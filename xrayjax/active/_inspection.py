@@ -35,10 +35,10 @@ class InspectionConfig:
       pixels, size being the square root of the box area (`multiview_consistency`): box
       centres stray from the projection of one 3D point in proportion to the box. The
       defaults were chosen on twin development bags (paper_repro/active_twin.py --split dev,
-      distributions in its results): 0.2 lies near the 90th percentiles of d0 / size and
-      d1 / size of true detections (0.17-0.24) and below most razor-blade false alarms
-      (d1 / size: 10th percentile 0.40); the handgun model's false alarms are mostly
-      partial modes on the gun itself and overlap the true ones.
+      distributions in its results): 0.2 lies above the 90th percentiles of d0 / size and
+      d1 / size of the handgun's true detections (0.08, 0.07) and below the 10th
+      percentiles of its false alarms (0.29, 0.81) and of the razor blade's false alarms in
+      d1 / size (5.86).
     - `max_per_view`: detections per view kept for validation (strongest first).
     """
 
