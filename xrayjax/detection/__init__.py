@@ -41,6 +41,7 @@ from ._voting import (
     cast_votes as cast_votes,
     cast_votes_loop as cast_votes_loop,
     dominant_box as dominant_box,
+    keypoint_box as keypoint_box,
     mean_shift as mean_shift,
     strongest_bins as strongest_bins,
 )

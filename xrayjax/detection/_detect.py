@@ -12,7 +12,7 @@ from ._features import Features
 from ._image import shrink_to, to_gray8
 from ._kmeans import squared_distances
 from ._model import AISMModel
-from ._voting import Votes, cast_votes, dominant_box, mean_shift, strongest_bins
+from ._voting import Votes, cast_votes, dominant_box, keypoint_box, mean_shift, strongest_bins
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,6 +39,10 @@ class DetectConfig:
     - `aspect_bandwidth`: when set, a mode's box is the mean of its votes' boxes of the
       dominant aspect, within this many log units (`dominant_box`); `None` (default): of
       all its votes (on the development composites the two did about equally well).
+    - `keypoint_box_weight`: in [0, 1]; when > 0, after merging, each kept mode's box is
+      moved this far towards the extent of its supporting test keypoints that lie inside
+      it, each grown by its scale (`keypoint_box`; unchanged with fewer than 3 inside).
+      The merge itself uses the boxes before this step. 0 (default): off.
     - `merge_iou`: a candidate whose box overlaps a stronger one by more than this IoU, or
       lies mostly (> 0.7 of its area) inside it, is merged into it. The default is low
       because the weaker modes next to an object are mostly votes of its parts cast at a
@@ -59,6 +63,7 @@ class DetectConfig:
     n_seeds: int = 48
     iterations: int = 10
     aspect_bandwidth: float | None = None
+    keypoint_box_weight: float = 0.0
     merge_iou: float = 0.05
     threshold: float = 1.0
     max_detections: int = 10
@@ -185,7 +190,9 @@ def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) 
        of the boxes its votes imply (of those of the dominant aspect, `dominant_box`, when
        `config.aspect_bandwidth` is set).
     4. Overlapping candidates are merged (the stronger kept), scores below
-       `config.threshold` dropped, boxes mapped back to the image's own pixels.
+       `config.threshold` dropped; with `config.keypoint_box_weight` > 0 each kept box is
+       moved towards the extent of its supporting keypoints (`keypoint_box`); boxes are
+       mapped back to the image's own pixels.
 
     **Arguments:**
 
@@ -198,6 +205,11 @@ def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) 
     `Detections` (boxes, scores, scales, support, votes, features), strongest first;
     K = 0 when nothing passes (also for an image without keypoints).
     """
+    if not 0.0 <= config.keypoint_box_weight <= 1.0:
+        raise ValueError(
+            f"config.keypoint_box_weight: expected a value in [0, 1], got "
+            f"{config.keypoint_box_weight}"
+        )
     gray = to_gray8(image)
     small, factor = shrink_to(gray, config.max_side)
     feats = model.sift(small)
@@ -288,6 +300,12 @@ def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) 
         i for i in _merge(m_boxes, m_scores, config.merge_iou) if m_scores[i] >= config.threshold
     ]
     keep = keep[: config.max_detections]
+    if config.keypoint_box_weight > 0:
+        for i in keep:
+            kp = np.unique(vote_feat[m_support[i]])
+            m_boxes[i] = keypoint_box(
+                m_boxes[i], feats.positions[kp], feats.scales[kp], config.keypoint_box_weight
+            )
     inv = 1.0 / factor
     h, wd = gray.shape
     out_boxes = m_boxes[keep] * inv if keep else np.zeros((0, 4))

@@ -350,3 +350,54 @@ def dominant_box(
     best = int(np.argmax(inside @ w))
     sel = inside[best]
     return (w[sel, None] * b[sel]).sum(axis=0) / w[sel].sum()
+
+
+def keypoint_box(
+    box: np.ndarray,
+    positions: np.ndarray,
+    scales: np.ndarray,
+    weight: float,
+    min_keypoints: int = 3,
+) -> Float[np.ndarray, " 4"]:
+    """A mode's box moved towards the extent of its own supporting keypoints.
+
+    The votes of a mode come from training views of many 3-D poses, so the mean of the
+    boxes they imply is too square for thin or elongated views; the test keypoints that
+    cast those votes lie on the object itself. Of the keypoints inside `box`, the extent
+    `e = (min(x - s), min(y - s), max(x + s), max(y + s))` (each keypoint grown by its
+    scale `s`) is taken, and the result is `(1 - weight) * box + weight * e`. With fewer
+    than `min_keypoints` keypoints inside, or `weight = 0`, `box` is returned unchanged.
+
+    **Arguments:**
+
+    - `box`: `(4,)` box `(x1, y1, x2, y2)`.
+    - `positions`: `(N, 2)` the supporting keypoints' positions (same pixels as `box`).
+    - `scales`: `(N,)` their scales (`Features.scales`).
+    - `weight`: in [0, 1].
+    - `min_keypoints`: fewest keypoints inside `box` for the extent to be used (>= 1).
+
+    **Returns:**
+
+    The `(4,)` box.
+    """
+    b = np.asarray(box, np.float64).reshape(-1)
+    p = np.asarray(positions, np.float64)
+    s = np.asarray(scales, np.float64).reshape(-1)
+    if b.shape != (4,):
+        raise ValueError(f"box: expected shape (4,), got {np.shape(box)}")
+    if p.ndim != 2 or p.shape[1] != 2 or s.shape[0] != p.shape[0]:
+        raise ValueError(
+            f"positions, scales: expected (N, 2) and (N,), got {p.shape}, {np.shape(scales)}"
+        )
+    if not 0.0 <= weight <= 1.0:
+        raise ValueError(f"weight: expected a value in [0, 1], got {weight}")
+    if min_keypoints < 1:
+        raise ValueError(f"min_keypoints: expected >= 1, got {min_keypoints}")
+    inside = (p[:, 0] >= b[0]) & (p[:, 0] <= b[2]) & (p[:, 1] >= b[1]) & (p[:, 1] <= b[3])
+    if weight == 0.0 or int(inside.sum()) < min_keypoints:
+        return b
+    q, r = p[inside], s[inside]
+    extent = np.array(
+        [(q[:, 0] - r).min(), (q[:, 1] - r).min(), (q[:, 0] + r).max(), (q[:, 1] + r).max()]
+    )
+    return (1.0 - weight) * b + weight * extent
