@@ -35,7 +35,11 @@ Voting (`VOTING`, chosen on the development composites): rotation-aware
 (`DetectConfig.rotation_voting`) for the handguns, scale-only for the razor blade. The other
 voting is scored too and listed after the tables: for the razor blade with the same model,
 for the handguns with models whose pistol crops also have 45-degree copies
-(`PISTOL_CROP_ANGLES`, the recipe that suited scale-only voting).
+(`PISTOL_CROP_ANGLES`, the recipe that suited scale-only voting). The handguns'
+rotation-aware boxes are moved part of the way towards the extent of each detection's
+supporting keypoints (`DetectConfig.keypoint_box_weight`, `HANDGUN_KEYPOINT_BOX`, chosen on
+the development composites among other box rules: the mean of the votes' boxes is too square
+for thin views).
 
 Writes `paper_repro/results/aism_gdxray.md`, `.csv` and `.json` (numbers only; figures of
 GDXray images go to `paper_repro/results/gdxray/`, never into the repository).
@@ -82,6 +86,10 @@ VOTING = {"handgun": "rotation", "razor": "scale"}
 # for the object) helped scale-only voting; with rotation-aware voting their outlines give
 # far too large boxes, and the model's own rotated views (`TrainConfig.rotations`) suffice.
 PISTOL_CROP_ANGLES = {"rotation": (0.0,), "scale": (0.0, 45.0)}
+# Handguns, rotation-aware voting: each box moves this far towards the extent of its
+# supporting keypoints (`DetectConfig.keypoint_box_weight`; chosen on the development
+# composites: same F1 at a_o > 0.3, higher at a_o > 0.5 than the mean box alone).
+HANDGUN_KEYPOINT_BOX = 0.35
 
 
 def composite(bag: np.ndarray, crop: np.ndarray, size: float, rng: np.random.Generator, avoid=None):
@@ -215,12 +223,23 @@ def main(argv=None) -> int:
         "rotation": DetectConfig(rotation_voting=True),
         "scale": DetectConfig(rotation_voting=False),
     }
+    configs = {
+        "handgun": {
+            **variants,
+            "rotation": dataclasses.replace(
+                variants["rotation"], keypoint_box_weight=HANDGUN_KEYPOINT_BOX
+            ),
+        },
+        "razor": variants,
+    }
     other = {"rotation": "scale", "scale": "rotation"}
     report: dict = {
         "seed": args.seed,
         "voting": VOTING,
         "pistol_crop_angles": PISTOL_CROP_ANGLES,
-        "detect_configs": {k: dataclasses.asdict(v) for k, v in variants.items()},
+        "detect_configs": {
+            obj: {k: dataclasses.asdict(v) for k, v in c.items()} for obj, c in configs.items()
+        },
         "train_config": train_cfg.to_json(),
         "false_alarms_per_image": FALSE_ALARMS_PER_IMAGE,
     }
@@ -254,12 +273,12 @@ def main(argv=None) -> int:
             for v in variants
         }
 
-    def calibrated(model, names, ignore_pistols, voting):
+    def calibrated(model, names, ignore_pistols, voting, obj="handgun"):
         """The model's threshold from its false alarms on the bag images `names`."""
         return threshold_from_negatives(
             model,
             [scenes[s][0] for s in names],
-            variants[voting],
+            configs[obj][voting],
             FALSE_ALARMS_PER_IMAGE,
             ignore=[scenes[s][1] for s in names] if ignore_pistols else None,
         ).threshold
@@ -267,8 +286,8 @@ def main(argv=None) -> int:
     def above(dets, t):
         return [(b[s >= t], s[s >= t]) for b, s in dets]
 
-    def at_zero(voting):
-        return dataclasses.replace(variants[voting], threshold=0.0)
+    def at_zero(voting, obj="handgun"):
+        return dataclasses.replace(configs[obj][voting], threshold=0.0)
 
     # Revolver: one handgun model (revolver crops + all pistol crops; backgrounds negative).
     main_v, other_v = VOTING["handgun"], other[VOTING["handgun"]]
@@ -302,7 +321,7 @@ def main(argv=None) -> int:
     for s, k in (("B0044", 1), ("B0042", 1)):
         if k in data.image_numbers(s):
             image = data.load_image(s, k)
-            cfg = dataclasses.replace(variants[main_v], threshold=t_rev[main_v])
+            cfg = dataclasses.replace(configs["handgun"][main_v], threshold=t_rev[main_v])
             t0 = time.time()
             d = detect(models[main_v], image, cfg)
             report[f"{s}_detect_s"] = time.time() - t0
@@ -350,7 +369,7 @@ def main(argv=None) -> int:
     razor_model = train_aism(
         razor_train, razor_cfg, negatives=[background_of(*scenes[s]) for s in scenes]
     )
-    t_razor = {v: calibrated(razor_model, list(scenes), False, v) for v in variants}
+    t_razor = {v: calibrated(razor_model, list(scenes), False, v, "razor") for v in variants}
     thresholds_used["razor"] = t_razor[main_r]
     other_thresholds["razor"] = t_razor[other_r]
     dets = {v: [] for v in variants}
@@ -360,7 +379,7 @@ def main(argv=None) -> int:
         crop = razor_test[int(rng.integers(len(razor_test)))]
         image, box = composite(bag, crop, float(rng.uniform(60, 100)), rng, pistol)
         for v in variants:
-            d = detect(razor_model, image, at_zero(v))
+            d = detect(razor_model, image, at_zero(v, "razor"))
             dets[v].append((d.boxes, d.scores))
         gts.append(box[None, :])
         if i < 4:
@@ -405,7 +424,9 @@ def main(argv=None) -> int:
         "",
         f"{split.capitalize()}. Voting: {VOTING['handgun']} for the handguns (revolver, "
         f"pistols), {VOTING['razor']} for the razor blade (`rotation`: rotation-aware, "
-        "`scale`: scale only). "
+        "`scale`: scale only); the handguns' rotation-aware boxes moved "
+        f"{HANDGUN_KEYPOINT_BOX:g} of the way towards their supporting keypoints' extent "
+        "(`keypoint_box_weight`). "
         f"Score threshold of each model from its false alarms on the bag "
         f"images without the composited object, at {FALSE_ALARMS_PER_IMAGE:g} false alarms per "
         f"image (`threshold_from_negatives`): revolver {thresholds_used['revolver']:.2f}, "
