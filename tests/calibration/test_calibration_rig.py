@@ -242,3 +242,55 @@ def test_general_intrinsics_recover_a_tilted_non_square_detector():
     # the square-pixel model cannot follow this detector
     square = calibrate_rig(xs, GAMMAS, X)
     assert float(square.rms) > 5 * float(fit.rms)
+
+
+RIG_FLOAT32_SCRIPT = """
+import numpy as np, jax.numpy as jnp
+from test_calibration_rig import GAMMAS, target
+from test_calibration_scenes import project_numpy
+from xrayjax.calibration import calibrate_rig
+from xrayjax.sim import Rig
+rig = Rig(offset_mm=(1.5, -0.8))
+X = target()
+rng = np.random.default_rng(1)
+xs = [project_numpy(np.asarray(rig.projection(g), np.float64), X) + rng.normal(0, 0.1, (len(X), 2))
+      for g in GAMMAS]
+fit = calibrate_rig([x.astype(np.float32) for x in xs], GAMMAS.astype(np.float32),
+                    X.astype(np.float32))
+assert fit.projections.dtype == jnp.float32, fit.projections.dtype
+print(float(fit.rms), bool(fit.success), float(fit.rig.f), float(fit.rig.u0), float(fit.rig.v0))
+"""
+
+
+def test_calibrate_rig_in_float32_without_x64():
+    """The whole rig fit in float32 (x64 off) agrees with the float64 fit of the same data."""
+    import os
+    import pathlib
+    import subprocess
+    import sys
+
+    env = dict(os.environ, JAX_ENABLE_X64="0", JAX_PLATFORMS="cpu")
+    here = pathlib.Path(__file__).parent
+    out = subprocess.run(
+        [sys.executable, "-c", RIG_FLOAT32_SCRIPT],
+        env=env,
+        cwd=here,
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 0, out.stderr
+    rms32, success, f32, u32, v32 = out.stdout.split()
+    rig = Rig(offset_mm=(1.5, -0.8))
+    X = target()
+    rng = np.random.default_rng(1)
+    xs = [
+        project_numpy(np.asarray(rig.projection(g)), X) + rng.normal(0, 0.1, (len(X), 2))
+        for g in GAMMAS
+    ]
+    fit = calibrate_rig(xs, GAMMAS, X)
+    assert success == "True"
+    assert float(rms32) == pytest.approx(float(fit.rms), abs=1e-3)
+    # float32 parameters within a fraction of their one-sigma uncertainty of the float64 fit
+    for name, value in (("f", f32), ("u0", u32), ("v0", v32)):
+        std = float(getattr(fit.rig_std, name))
+        assert abs(float(value) - float(getattr(fit.rig, name))) < 0.25 * std, name
