@@ -11,7 +11,7 @@ import numpy as np
 from ._features import Features
 from ._image import shrink_to, to_gray8
 from ._kmeans import squared_distances
-from ._model import AISMModel
+from ._model import AISMModel, turned_extent
 from ._voting import Votes, cast_votes, dominant_box, keypoint_box, mean_shift, strongest_bins
 
 
@@ -154,10 +154,7 @@ def _merge(boxes: np.ndarray, scores: np.ndarray, merge_iou: float) -> list[int]
 def _boxes_at_angle(outlines, points, outline_ids, weights, phi) -> np.ndarray:
     """Weighted mean of the votes' boxes, each vote's outline turned by the mode's `phi`
     (instead of the vote's own) and scaled and placed by the vote."""
-    c, s = np.cos(phi), np.sin(phi)
-    x = c * outlines[..., 0] - s * outlines[..., 1]
-    y = s * outlines[..., 0] + c * outlines[..., 1]
-    ext = np.stack([x.min(axis=1), y.min(axis=1), x.max(axis=1), y.max(axis=1)], axis=1)
+    ext = turned_extent(outlines, phi)
     r = np.exp(points[:, 2])[:, None]
     boxes = np.concatenate([points[:, :2], points[:, :2]], axis=1) + r * ext[outline_ids]
     return (weights[:, None] * boxes).sum(axis=0) / weights.sum()

@@ -244,8 +244,18 @@ def _training_features(
 
 
 def wrap_angle(a):
-    """Angles wrapped to [-pi, pi)."""
+    """Angles wrapped to [-pi, pi) (NumPy or JAX arrays)."""
     return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def turned_extent(outlines, phi, xp=np):
+    """Axis-aligned extents `(..., 4)` `(x1, y1, x2, y2)` of outlines `(..., P, 2)` turned
+    by `phi` (broadcast against `(...)`; pixel axes x right, y down); `xp` is `numpy` or
+    `jax.numpy`."""
+    c, s = xp.cos(phi)[..., None], xp.sin(phi)[..., None]
+    x = c * outlines[..., 0] - s * outlines[..., 1]
+    y = s * outlines[..., 0] + c * outlines[..., 1]
+    return xp.stack([x.min(axis=-1), y.min(axis=-1), x.max(axis=-1), y.max(axis=-1)], axis=-1)
 
 
 def _negative_descriptors(negatives: Sequence[Any], config: TrainConfig) -> np.ndarray:

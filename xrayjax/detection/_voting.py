@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from ._model import AISMModel
+from ._model import AISMModel, turned_extent, wrap_angle
 
 
 class Votes(NamedTuple):
@@ -31,26 +31,18 @@ class Votes(NamedTuple):
     angles: Float[Array, " v"]
 
 
-def _wrap(a):
-    return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
-
-
-def _rotation_box(model: AISMModel, position, scale, theta, entry):
-    """Centres, rotations and boxes of the rotation-aware votes of one match."""
+def _rotation_box(model: AISMModel, position, scale, rel_scale, theta, entry):
+    """Centres, boxes and rotations of the rotation-aware votes of one match."""
     c, s_ = jnp.cos(theta), jnp.sin(theta)
     u = model.occurrence_offsets[entry]
     centre = position[None, :] + scale * jnp.stack(
         [c * u[:, 0] - s_ * u[:, 1], s_ * u[:, 0] + c * u[:, 1]], axis=1
     )
-    phi = _wrap(theta - model.occurrence_angles[entry])
-    rel_scale = scale / model.occurrence_scales[entry]
+    phi = wrap_angle(theta - model.occurrence_angles[entry])
     poly = model.outlines[model.occurrence_outlines[entry]]  # (O, P, 2)
-    cp, sp = jnp.cos(phi)[:, None], jnp.sin(phi)[:, None]
-    x = cp * poly[..., 0] - sp * poly[..., 1]
-    y = sp * poly[..., 0] + cp * poly[..., 1]
-    ext = jnp.stack([x.min(axis=1), y.min(axis=1), x.max(axis=1), y.max(axis=1)], axis=1)
+    ext = turned_extent(poly, phi, jnp)
     boxes = jnp.concatenate([centre, centre], axis=1) + rel_scale[:, None] * ext
-    return centre, rel_scale, boxes, phi
+    return centre, boxes, phi
 
 
 def _match_votes(model: AISMModel, position, scale, entry, weight, theta):
@@ -66,7 +58,7 @@ def _match_votes(model: AISMModel, position, scale, entry, weight, theta):
         centre = 0.5 * (boxes[:, :2] + boxes[:, 2:])
         phi = jnp.zeros_like(rel_scale)
     else:
-        centre, rel_scale, boxes, phi = _rotation_box(model, position, scale, theta, entry)
+        centre, boxes, phi = _rotation_box(model, position, scale, rel_scale, theta, entry)
     points = jnp.concatenate([centre, jnp.log(rel_scale)[:, None]], axis=1)
     valid = jnp.arange(model.occurrence_boxes.shape[1]) < count
     per_occurrence = (
@@ -178,7 +170,7 @@ def _in_kernel(points, mode, radius, scale_radius, angle_radius):
     d = ((points[:, 0] - mode[0]) / h) ** 2 + ((points[:, 1] - mode[1]) / h) ** 2
     d = d + ((points[:, 2] - mode[2]) / scale_radius) ** 2
     if points.shape[1] == 4:
-        d = d + (_wrap(points[:, 3] - mode[3]) / angle_radius) ** 2
+        d = d + (wrap_angle(points[:, 3] - mode[3]) / angle_radius) ** 2
     return d <= 1.0
 
 
@@ -232,9 +224,9 @@ def mean_shift(
             safe = jnp.where(total > 0, total, 1.0)
             new = jnp.sum(w[:, None] * points[:, :3], axis=0) / safe
             if d == 4:
-                dphi = _wrap(points[:, 3] - mode[3])
+                dphi = wrap_angle(points[:, 3] - mode[3])
                 shift = jnp.arctan2(jnp.sum(w * jnp.sin(dphi)), jnp.sum(w * jnp.cos(dphi)))
-                new = jnp.concatenate([new, _wrap(mode[3:] + shift)])
+                new = jnp.concatenate([new, wrap_angle(mode[3:] + shift)])
             return jnp.where(total > 0, new, mode)
 
         mode = jax.lax.fori_loop(0, iterations, step, seed)
