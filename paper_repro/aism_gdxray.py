@@ -289,6 +289,32 @@ def main(argv=None) -> int:
     def at_zero(voting, obj="handgun"):
         return dataclasses.replace(configs[obj][voting], threshold=0.0)
 
+    bags = list(scenes)
+
+    def score_composites(models, obj, crops, size_range, drop_pistol, n_draw, prefix, t):
+        """Test crops composited into the bags in turn, scored with every voting: the
+        tables of the main and the other voting at thresholds `t`, and the main sweep."""
+        main, other_voting = VOTING[obj], other[VOTING[obj]]
+        dets = {v: [] for v in variants}
+        gts = []
+        for i in range(n_composites):
+            bag, pistol = scenes[bags[i % len(bags)]]
+            crop = crops[int(rng.integers(len(crops)))]
+            image, box = composite(bag, crop, float(rng.uniform(*size_range)), rng, pistol)
+            for v in variants:
+                d = detect(models[v], image, at_zero(v, obj))
+                dets[v].append(drop_dont_care(d, pistol) if drop_pistol else (d.boxes, d.scores))
+            gts.append(box[None, :])
+            if i < n_draw:
+                b, s = dets[main][-1]
+                keep = s >= t[main]
+                draw(figures / f"{prefix}_composite_{i}.png", image, b[keep], s[keep], gts[-1])
+        return (
+            evaluate(above(dets[main], t[main]), gts, THETAS),
+            evaluate(above(dets[other_voting], t[other_voting]), gts, THETAS),
+            sweep(dets[main], gts, thresholds),
+        )
+
     # Revolver: one handgun model (revolver crops + all pistol crops; backgrounds negative).
     main_v, other_v = VOTING["handgun"], other[VOTING["handgun"]]
     t0 = time.time()
@@ -297,25 +323,10 @@ def main(argv=None) -> int:
     t_rev = {v: calibrated(models[v], list(scenes), True, v) for v in variants}
     thresholds_used["revolver"] = t_rev[main_v]
     other_thresholds["revolver"] = t_rev[other_v]
-    dets = {v: [] for v in variants}
-    gts = []
-    bags = list(scenes)
-    for i in range(n_composites):
-        bag_name = bags[i % len(bags)]
-        bag, pistol = scenes[bag_name]
-        crop = revolver_test[int(rng.integers(len(revolver_test)))]
-        image, box = composite(bag, crop, float(rng.uniform(150, 230)), rng, pistol)
-        for v in variants:
-            dets[v].append(drop_dont_care(detect(models[v], image, at_zero(v)), pistol))
-        gts.append(box[None, :])
-        if i < 6:
-            b, s = dets[main_v][-1]
-            keep = s >= t_rev[main_v]
-            draw(figures / f"revolver_composite_{i}.png", image, b[keep], s[keep], gts[-1])
     name = "revolver (held-out crops in bags)"
-    tables[name] = evaluate(above(dets[main_v], t_rev[main_v]), gts, THETAS)
-    other_tables[name] = evaluate(above(dets[other_v], t_rev[other_v]), gts, THETAS)
-    sweeps["revolver"] = sweep(dets[main_v], gts, thresholds)
+    tables[name], other_tables[name], sweeps["revolver"] = score_composites(
+        models, "handgun", revolver_test, (150, 230), True, 6, "revolver", t_rev
+    )
 
     # B0044 (bad pose, full size) and B0042 shown.
     for s, k in (("B0044", 1), ("B0042", 1)):
@@ -372,24 +383,17 @@ def main(argv=None) -> int:
     t_razor = {v: calibrated(razor_model, list(scenes), False, v, "razor") for v in variants}
     thresholds_used["razor"] = t_razor[main_r]
     other_thresholds["razor"] = t_razor[other_r]
-    dets = {v: [] for v in variants}
-    gts = []
-    for i in range(n_composites):
-        bag, pistol = scenes[bags[i % len(bags)]]
-        crop = razor_test[int(rng.integers(len(razor_test)))]
-        image, box = composite(bag, crop, float(rng.uniform(60, 100)), rng, pistol)
-        for v in variants:
-            d = detect(razor_model, image, at_zero(v, "razor"))
-            dets[v].append((d.boxes, d.scores))
-        gts.append(box[None, :])
-        if i < 4:
-            b, s = dets[main_r][-1]
-            keep = s >= t_razor[main_r]
-            draw(figures / f"razor_composite_{i}.png", image, b[keep], s[keep], gts[-1])
     name = "razor blades (held-out crops in bags)"
-    tables[name] = evaluate(above(dets[main_r], t_razor[main_r]), gts, THETAS)
-    other_tables[name] = evaluate(above(dets[other_r], t_razor[other_r]), gts, THETAS)
-    sweeps["razor"] = sweep(dets[main_r], gts, thresholds)
+    tables[name], other_tables[name], sweeps["razor"] = score_composites(
+        dict.fromkeys(variants, razor_model),
+        "razor",
+        razor_test,
+        (60, 100),
+        False,
+        4,
+        "razor",
+        t_razor,
+    )
 
     report["thresholds"] = thresholds_used
     report["tables"] = {k: v.as_dict() for k, v in tables.items()}
