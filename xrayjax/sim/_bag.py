@@ -464,7 +464,9 @@ def _density_step(detail, fabric, rig):
 
 
 def _real_patches(rng, packer, objs, root, n, rig):
-    """Thin slabs whose attenuation is cut from real baggage scenes (items, zips, folds)."""
+    """Thin slabs whose attenuation is cut from real baggage scenes (items, zips, folds):
+    each patch's density step over its own fabric (`_density_step`), faded to zero over
+    16 px at its border (`_taper`: no straight cut edges)."""
     from ._materials import material_mu
     from ._patches import SCENE_MM_PER_PIXEL, _taper, gdxray_patches
 

@@ -70,9 +70,7 @@ def gdxray_patches(root: str | pathlib.Path, rng: np.random.Generator, n: int) -
     Patches lie inside the bag region of GDXray scenes with ground truth, at least 24 px
     away from the threat's box, and hold structure (items, zips, cables, folds). The bag's
     fabric under the items (the local minimum of the attenuation over a 61 px disc,
-    smoothed) is split off, so dense items keep their full attenuation. Multiply the
-    patch made from them by `_taper(rows)[:, None] * _taper(cols)[None, :]` so that it fades
-    to zero over 16 px at its border (no straight cut edges).
+    smoothed) is split off, so dense items keep their full attenuation.
 
     **Returns:** a list of `(detail, fabric)` pairs of `(96, 128)` arrays, `-log(g / 255)`
     of the items above the fabric and of the fabric (empty when no scene is found).
