@@ -6,8 +6,9 @@ Protocols (every score is on data the scored model did not see):
   train the handgun model; odd-numbered crops are composited into the bag images of the
   pistol scenes (X-ray compositing: the bag's transmission times the crop's, the crop's
   flat background being transmission 1) at random places and sizes, giving scenes with a
-  known revolver box. The bag's own pistol is "don't care" there: detections overlapping
-  its box are dropped before scoring.
+  known revolver box. A place must leave the object visible and must not touch the bag's
+  pistol; a crop and size that find no such place are drawn again. The bag's own pistol is
+  "don't care" there: detections overlapping its box are dropped before scoring.
 - Pistols: the scenes B0009, B0011, B0014, B0016, B0017 (one image each, ground truth of
   that image). Leave one scene out: for each held-out scene, of the four others one (the
   next in the list, cyclically) is the fold's calibration scene and three are its
@@ -29,7 +30,9 @@ five bags), at `FALSE_ALARMS_PER_IMAGE`. The revolver and razor calibrations use
 are also those models' training negatives (optimistic). That rate, the codebook size, the
 merging of overlapping modes and the voting (`VOTING`) were chosen on development
 composites (`--seed 2`: other places, sizes and crops drawn than the test composites of
-the default `--seed 1`); the pistol folds have no development split.
+the default `--seed 1`); the pistol folds have no development split. The aim's operating point (at most one false
+alarm per image) is reported beside the tables: the same calibration at
+`AIM_FALSE_ALARMS_PER_IMAGE`.
 
 Voting (`VOTING`, chosen on the development composites): rotation-aware
 (`DetectConfig.rotation_voting`) for the handguns, scale-only for the razor blade. The other
@@ -76,6 +79,9 @@ RESULTS = pathlib.Path(__file__).resolve().parent / "results"
 # Mean false alarms per negative bag image allowed when setting each model's threshold
 # (chosen on the development composites).
 FALSE_ALARMS_PER_IMAGE = 0.2
+# The aim's operating point (at most one false alarm per image): the same calibration at
+# this rate, reported beside the tables.
+AIM_FALSE_ALARMS_PER_IMAGE = 1.0
 DEV_SEED = 2
 # Voting of each object's tables, chosen on the development composites (the other voting
 # is listed after the tables): rotation-aware for the handguns, scale-only for the razor
@@ -96,7 +102,8 @@ def composite(bag: np.ndarray, crop: np.ndarray, size: float, rng: np.random.Gen
     """Paste `crop` (object on flat background) into `bag` so that its object's longer side
     is `size` pixels, multiplying transmissions; returns (image, object box). The place is
     drawn at random among those (up to 200 tries) where the bag is not opaque (median gray
-    above 90, so that the object stays visible) and that do not touch the `avoid` boxes."""
+    above 90, so that the object stays visible) and that do not touch the `avoid` boxes;
+    `None` when no try gives such a place."""
     mask = segment_object(crop)
     ys, xs = np.nonzero(mask)
     obj = max(xs.max() - xs.min() + 1, ys.max() - ys.min() + 1)
@@ -122,6 +129,8 @@ def composite(bag: np.ndarray, crop: np.ndarray, size: float, rng: np.random.Gen
         clear = avoid.shape[0] == 0 or float(np.asarray(iou_matrix(region, avoid)).max()) == 0.0
         if clear and np.median(bag[y0 : y0 + ch, x0 : x0 + cw][m]) > 90:
             break
+    else:
+        return None
     out = bag.astype(np.float64)
     out[y0 : y0 + ch, x0 : x0 + cw] *= t
     ys, xs = np.nonzero(m)
@@ -244,6 +253,7 @@ def main(argv=None) -> int:
         "false_alarms_per_image": FALSE_ALARMS_PER_IMAGE,
     }
     tables, sweeps, thresholds_used = {}, {}, {}
+    aim_tables, aim_thresholds = {}, {"revolver": 0.0, "pistols": {}, "razor": 0.0}
     other_tables, other_thresholds = {}, {}
     thresholds = [0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0]
 
@@ -273,13 +283,14 @@ def main(argv=None) -> int:
             for v in variants
         }
 
-    def calibrated(model, names, ignore_pistols, voting, obj="handgun"):
-        """The model's threshold from its false alarms on the bag images `names`."""
+    def calibrated(model, names, ignore_pistols, voting, obj="handgun", rate=None):
+        """The model's threshold from its false alarms on the bag images `names`, at `rate`
+        false alarms per image (default `FALSE_ALARMS_PER_IMAGE`)."""
         return threshold_from_negatives(
             model,
             [scenes[s][0] for s in names],
             configs[obj][voting],
-            FALSE_ALARMS_PER_IMAGE,
+            FALSE_ALARMS_PER_IMAGE if rate is None else rate,
             ignore=[scenes[s][1] for s in names] if ignore_pistols else None,
         ).threshold
 
@@ -291,16 +302,24 @@ def main(argv=None) -> int:
 
     bags = list(scenes)
 
-    def score_composites(models, obj, crops, size_range, drop_pistol, n_draw, prefix, t):
+    def score_composites(models, obj, crops, size_range, drop_pistol, n_draw, prefix, t, t_aim):
         """Test crops composited into the bags in turn, scored with every voting: the
-        tables of the main and the other voting at thresholds `t`, and the main sweep."""
+        tables of the main and the other voting at thresholds `t`, the main sweep, and the
+        main voting's table at the aim's threshold `t_aim`. A crop and size for which the
+        bag has no place (`composite`) are drawn again."""
         main, other_voting = VOTING[obj], other[VOTING[obj]]
         dets = {v: [] for v in variants}
         gts = []
         for i in range(n_composites):
             bag, pistol = scenes[bags[i % len(bags)]]
-            crop = crops[int(rng.integers(len(crops)))]
-            image, box = composite(bag, crop, float(rng.uniform(*size_range)), rng, pistol)
+            for _ in range(50):
+                crop = crops[int(rng.integers(len(crops)))]
+                placed = composite(bag, crop, float(rng.uniform(*size_range)), rng, pistol)
+                if placed is not None:
+                    break
+            else:
+                raise RuntimeError(f"no place found in bag {bags[i % len(bags)]} for a test crop")
+            image, box = placed
             for v in variants:
                 d = detect(models[v], image, at_zero(v, obj))
                 dets[v].append(drop_dont_care(d, pistol) if drop_pistol else (d.boxes, d.scores))
@@ -313,6 +332,7 @@ def main(argv=None) -> int:
             evaluate(above(dets[main], t[main]), gts, THETAS),
             evaluate(above(dets[other_voting], t[other_voting]), gts, THETAS),
             sweep(dets[main], gts, thresholds),
+            evaluate(above(dets[main], t_aim), gts, THETAS),
         )
 
     # Revolver: one handgun model (revolver crops + all pistol crops; backgrounds negative).
@@ -324,8 +344,19 @@ def main(argv=None) -> int:
     thresholds_used["revolver"] = t_rev[main_v]
     other_thresholds["revolver"] = t_rev[other_v]
     name = "revolver (held-out crops in bags)"
-    tables[name], other_tables[name], sweeps["revolver"] = score_composites(
-        models, "handgun", revolver_test, (150, 230), True, 6, "revolver", t_rev
+    aim_thresholds["revolver"] = calibrated(
+        models[main_v], list(scenes), True, main_v, rate=AIM_FALSE_ALARMS_PER_IMAGE
+    )
+    tables[name], other_tables[name], sweeps["revolver"], aim_tables[name] = score_composites(
+        models,
+        "handgun",
+        revolver_test,
+        (150, 230),
+        True,
+        6,
+        "revolver",
+        t_rev,
+        aim_thresholds["revolver"],
     )
 
     # B0044 (bad pose, full size) and B0042 shown.
@@ -346,6 +377,7 @@ def main(argv=None) -> int:
     # negative.
     raw, gts = [], []
     kept = {v: [] for v in variants}
+    aim_kept = []
     names = list(scenes)
     n_loo = len(names) if not args.small else min(2, len(names))
     fold_thresholds = {v: {} for v in variants}
@@ -363,6 +395,9 @@ def main(argv=None) -> int:
             kept[v].append(above([(d.boxes, d.scores)], t_fold)[0])
             if v == main_v:
                 raw.append((d.boxes, d.scores))
+                t_aim = calibrated(models[v], [calib], True, v, rate=AIM_FALSE_ALARMS_PER_IMAGE)
+                aim_thresholds["pistols"][held] = t_aim
+                aim_kept.append(above([(d.boxes, d.scores)], t_aim)[0])
         gts.append(boxes)
         draw(figures / f"pistol_{held}.png", image, *kept[main_v][-1], boxes)
     thresholds_used["pistols"] = fold_thresholds[main_v]
@@ -371,6 +406,7 @@ def main(argv=None) -> int:
     name = "pistols (leave one scene out)"
     tables[name] = evaluate(kept[main_v], gts, THETAS)
     other_tables[name] = evaluate(kept[other_v], gts, THETAS)
+    aim_tables[name] = evaluate(aim_kept, gts, THETAS)
     sweeps["pistols"] = sweep(raw, gts, thresholds)
 
     # Razor blades (one model; both votings).
@@ -384,7 +420,10 @@ def main(argv=None) -> int:
     thresholds_used["razor"] = t_razor[main_r]
     other_thresholds["razor"] = t_razor[other_r]
     name = "razor blades (held-out crops in bags)"
-    tables[name], other_tables[name], sweeps["razor"] = score_composites(
+    aim_thresholds["razor"] = calibrated(
+        razor_model, list(scenes), False, main_r, "razor", rate=AIM_FALSE_ALARMS_PER_IMAGE
+    )
+    tables[name], other_tables[name], sweeps["razor"], aim_tables[name] = score_composites(
         dict.fromkeys(variants, razor_model),
         "razor",
         razor_test,
@@ -393,6 +432,7 @@ def main(argv=None) -> int:
         4,
         "razor",
         t_razor,
+        aim_thresholds["razor"],
     )
 
     report["thresholds"] = thresholds_used
@@ -400,6 +440,9 @@ def main(argv=None) -> int:
     report["other_voting_thresholds"] = other_thresholds
     report["other_voting_tables"] = {k: v.as_dict() for k, v in other_tables.items()}
     report["threshold_sweeps"] = sweeps
+    report["aim_false_alarms_per_image"] = AIM_FALSE_ALARMS_PER_IMAGE
+    report["aim_thresholds"] = aim_thresholds
+    report["aim_tables"] = {k: v.as_dict() for k, v in aim_tables.items()}
     report["small"] = bool(args.small)
     report["runtime_s"] = time.time() - t_start
     suffix = ("" if args.seed == 1 else f"_dev{args.seed}") + ("_small" if args.small else "")
@@ -416,6 +459,14 @@ def main(argv=None) -> int:
     pistol_t = ", ".join(
         f"{s} {t:.2f} (from {calibration_scenes[s]})" for s, t in fold_thresholds[main_v].items()
     )
+
+    def threshold_line(ts):
+        return ", ".join(
+            f"{k} {v:.2f}"
+            if not isinstance(v, dict)
+            else f"{k} " + "/".join(f"{x:.2f}" for x in v.values())
+            for k, v in ts.items()
+        )
 
     def fp_line(tabs):
         return "; ".join(
@@ -443,17 +494,17 @@ def main(argv=None) -> int:
         "",
         "For comparison, the other voting (handguns: scale, with their pistol-crop recipe "
         f"{PISTOL_CROP_ANGLES['scale']}; razor blade: rotation, same model), calibrated the same "
-        "way (thresholds: "
-        + ", ".join(
-            f"{k} {v:.2f}"
-            if not isinstance(v, dict)
-            else f"{k} " + "/".join(f"{x:.2f}" for x in v.values())
-            for k, v in other_thresholds.items()
-        )
-        + "):",
+        "way (thresholds: " + threshold_line(other_thresholds) + "):",
         "",
         format_table(other_tables),
         "False alarms per image: " + fp_line(other_tables) + ".",
+        "",
+        f"At the aim's operating point (at most one false alarm per image): the main voting "
+        f"with each threshold calibrated the same way at {AIM_FALSE_ALARMS_PER_IMAGE:g} false "
+        "alarm per negative image (thresholds: " + threshold_line(aim_thresholds) + "):",
+        "",
+        format_table(aim_tables),
+        "False alarms per image: " + fp_line(aim_tables) + ".",
         "",
         "F1 at a_o > 0.5 against a fixed score threshold (not used above; this shows how "
         "poorly one absolute threshold suits every object):",
