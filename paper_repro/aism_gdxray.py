@@ -2,37 +2,37 @@
 
 Protocols (every score is on data the scored model did not see):
 
+- Folds: one per bag scene B0009, B0011, B0014, B0016, B0017 (one image each, ground truth
+  of that image). Of the four other scenes, one (the next in the list, cyclically) is the
+  fold's calibration scene and three are its training negatives (backgrounds, objects cut
+  out). The fold's handgun model is trained on the revolver training crops plus the pistol
+  crops of the four other scenes (`PISTOL_CROP_ANGLES`), its razor-blade model on the razor
+  training crops; both never see the fold's own scene. Everything drawn in a scene (its
+  pistol, the composites pasted into it) is scored by its fold's models.
 - Revolver: GDXray B0049 and B0079 are one revolver in many poses. Even-numbered crops
-  train the handgun model; odd-numbered crops are composited into the bag images of the
-  pistol scenes (X-ray compositing: the bag's transmission times the crop's, the crop's
+  train; odd-numbered crops of B0049 (flat background) are composited into the bag
+  scenes in turn (X-ray compositing: the bag's transmission times the crop's, the crop's
   flat background being transmission 1) at random places and sizes, giving scenes with a
   known revolver box. A place must leave the object visible and must not touch the bag's
   pistol; a crop and size that find no such place are drawn again. The bag's own pistol is
   "don't care" there: detections overlapping its box are dropped before scoring.
-- Pistols: the scenes B0009, B0011, B0014, B0016, B0017 (one image each, ground truth of
-  that image). Leave one scene out: for each held-out scene, of the four others one (the
-  next in the list, cyclically) is the fold's calibration scene and three are its
-  negatives. The handgun model is trained on the revolver training crops plus the pistol
-  crops of the four other scenes (`PISTOL_CROP_ANGLES`), with the backgrounds of the three
-  negative scenes as negatives; its threshold comes from the calibration scene's
-  background (a bag the model has not seen as a negative, like the held-out one), and it
-  is scored on the held-out scene.
+- Pistols: each scene's pistol, scored by its fold's handgun model (leave one scene out).
 - Razor blades: B0051 and B0081 crops, even-numbered train, odd-numbered composited into
-  the bags (the bag's pistol counts as background: firing there is a false alarm).
+  the bags like the revolver (the bag's pistol counts as background: firing there is a
+  false alarm).
 - B0044_0001 (the revolver in a bad pose, 2688 x 2208, no ground truth here) and B0042
-  (a pistol, no ground truth) are only shown, in the git-ignored results/gdxray/.
+  (a pistol, no ground truth) are only shown, with the first fold's handgun model, in the
+  git-ignored results/gdxray/.
 
-Score threshold, per model: a false-alarm-rate calibration (`threshold_from_negatives`) on
-the bag images without the composited object (the revolver model: the five bags, their
-pistols ignored; each pistol fold: its calibration scene, its pistol ignored, so that with
-one image the threshold lies just above its strongest false alarm; the razor model: the
-five bags), at `FALSE_ALARMS_PER_IMAGE`. The revolver and razor calibrations use bags that
-are also those models' training negatives (optimistic). That rate, the codebook size, the
-merging of overlapping modes and the voting (`VOTING`) were chosen on development
-composites (`--seed 2`: other places, sizes and crops drawn than the test composites of
-the default `--seed 1`); the pistol folds have no development split. The aim's operating point (at most one false
-alarm per image) is reported beside the tables: the same calibration at
-`AIM_FALSE_ALARMS_PER_IMAGE`.
+Score threshold, per fold model: a false-alarm-rate calibration (`threshold_from_negatives`)
+on the fold's calibration scene (its pistol ignored for the handgun models; with one image
+the threshold lies just above its strongest false alarms), at `FALSE_ALARMS_PER_IMAGE`.
+That rate, the codebook size, the merging of overlapping modes and the voting (`VOTING`)
+were chosen on development composites (`--seed 2`: other places, sizes and crops drawn than
+the test composites of the default `--seed 1`), before the folds (one model for all bags,
+their backgrounds its negatives and its calibration images); the pistols have no
+development split. The aim's operating point (at most one false alarm per image) is
+reported beside the tables: the same calibration at `AIM_FALSE_ALARMS_PER_IMAGE`.
 
 Voting (`VOTING`, chosen on the development composites): rotation-aware
 (`DetectConfig.rotation_voting`) for the handguns, scale-only for the razor blade. The other
@@ -253,7 +253,7 @@ def main(argv=None) -> int:
         "false_alarms_per_image": FALSE_ALARMS_PER_IMAGE,
     }
     tables, sweeps, thresholds_used = {}, {}, {}
-    aim_tables, aim_thresholds = {}, {"revolver": 0.0, "pistols": {}, "razor": 0.0}
+    aim_tables, aim_thresholds = {}, {}
     other_tables, other_thresholds = {}, {}
     thresholds = [0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0]
 
@@ -300,72 +300,91 @@ def main(argv=None) -> int:
     def at_zero(voting, obj="handgun"):
         return dataclasses.replace(configs[obj][voting], threshold=0.0)
 
+    # Folds, one per bag scene b: the fold's models never see b (neither its pistol crop
+    # nor its background); of the four other scenes one (the next, cyclically) is the
+    # calibration scene, the other three are the training negatives.
     bags = list(scenes)
+    calibration_scenes = {b: bags[(j + 1) % len(bags)] for j, b in enumerate(bags)}
+    negatives_of = {b: [s for s in bags if s not in (b, calibration_scenes[b])] for b in bags}
 
     def score_composites(models, obj, crops, size_range, drop_pistol, n_draw, prefix, t, t_aim):
-        """Test crops composited into the bags in turn, scored with every voting: the
-        tables of the main and the other voting at thresholds `t`, the main sweep, and the
-        main voting's table at the aim's threshold `t_aim`. A crop and size for which the
-        bag has no place (`composite`) are drawn again."""
+        """Test crops composited into the bags in turn, each scored by its bag's fold models
+        `models[bag][voting]` with every voting: the tables of the main and the other voting
+        at the fold thresholds `t[voting][bag]`, the main sweep, and the main voting's table
+        at the aim's fold thresholds `t_aim[bag]`. A crop and size for which the bag has no
+        place (`composite`) are drawn again."""
         main, other_voting = VOTING[obj], other[VOTING[obj]]
         dets = {v: [] for v in variants}
+        kept = {"main": [], "other": [], "aim": []}
         gts = []
         for i in range(n_composites):
-            bag, pistol = scenes[bags[i % len(bags)]]
+            name = bags[i % len(bags)]
+            bag, pistol = scenes[name]
             for _ in range(50):
                 crop = crops[int(rng.integers(len(crops)))]
                 placed = composite(bag, crop, float(rng.uniform(*size_range)), rng, pistol)
                 if placed is not None:
                     break
             else:
-                raise RuntimeError(f"no place found in bag {bags[i % len(bags)]} for a test crop")
+                raise RuntimeError(f"no place found in bag {name} for a test crop")
             image, box = placed
             for v in variants:
-                d = detect(models[v], image, at_zero(v, obj))
+                d = detect(models[name][v], image, at_zero(v, obj))
                 dets[v].append(drop_dont_care(d, pistol) if drop_pistol else (d.boxes, d.scores))
+            kept["main"].append(above(dets[main][-1:], t[main][name])[0])
+            kept["other"].append(above(dets[other_voting][-1:], t[other_voting][name])[0])
+            kept["aim"].append(above(dets[main][-1:], t_aim[name])[0])
             gts.append(box[None, :])
             if i < n_draw:
-                b, s = dets[main][-1]
-                keep = s >= t[main]
-                draw(figures / f"{prefix}_composite_{i}.png", image, b[keep], s[keep], gts[-1])
+                draw(figures / f"{prefix}_composite_{i}.png", image, *kept["main"][-1], gts[-1])
         return (
-            evaluate(above(dets[main], t[main]), gts, THETAS),
-            evaluate(above(dets[other_voting], t[other_voting]), gts, THETAS),
+            evaluate(kept["main"], gts, THETAS),
+            evaluate(kept["other"], gts, THETAS),
             sweep(dets[main], gts, thresholds),
-            evaluate(above(dets[main], t_aim), gts, THETAS),
+            evaluate(kept["aim"], gts, THETAS),
         )
 
-    # Revolver: one handgun model (revolver crops + all pistol crops; backgrounds negative).
+    # Handgun folds: revolver training crops plus the pistol crops of the four other scenes.
     main_v, other_v = VOTING["handgun"], other[VOTING["handgun"]]
     t0 = time.time()
-    models = handgun_models(list(scenes), list(scenes))
-    report["revolver_train_s"] = (time.time() - t0) / len(models)
-    t_rev = {v: calibrated(models[v], list(scenes), True, v) for v in variants}
-    thresholds_used["revolver"] = t_rev[main_v]
-    other_thresholds["revolver"] = t_rev[other_v]
+    handgun = {b: handgun_models([s for s in bags if s != b], negatives_of[b]) for b in bags}
+    report["handgun_train_s"] = (time.time() - t0) / (len(bags) * len(variants))
+    t_hand = {
+        v: {b: calibrated(handgun[b][v], [calibration_scenes[b]], True, v) for b in bags}
+        for v in variants
+    }
+    aim_thresholds["handgun"] = {
+        b: calibrated(
+            handgun[b][main_v],
+            [calibration_scenes[b]],
+            True,
+            main_v,
+            rate=AIM_FALSE_ALARMS_PER_IMAGE,
+        )
+        for b in bags
+    }
+    thresholds_used["handgun"] = t_hand[main_v]
+    other_thresholds["handgun"] = t_hand[other_v]
     name = "revolver (held-out crops in bags)"
-    aim_thresholds["revolver"] = calibrated(
-        models[main_v], list(scenes), True, main_v, rate=AIM_FALSE_ALARMS_PER_IMAGE
-    )
     tables[name], other_tables[name], sweeps["revolver"], aim_tables[name] = score_composites(
-        models,
+        handgun,
         "handgun",
         revolver_test,
         (150, 230),
         True,
         6,
         "revolver",
-        t_rev,
-        aim_thresholds["revolver"],
+        t_hand,
+        aim_thresholds["handgun"],
     )
 
-    # B0044 (bad pose, full size) and B0042 shown.
+    # B0044 (bad pose, full size) and B0042 shown, with the first fold's model.
     for s, k in (("B0044", 1), ("B0042", 1)):
         if k in data.image_numbers(s):
             image = data.load_image(s, k)
-            cfg = dataclasses.replace(configs["handgun"][main_v], threshold=t_rev[main_v])
+            cfg = dataclasses.replace(configs["handgun"][main_v], threshold=t_hand[main_v][bags[0]])
             t0 = time.time()
-            d = detect(models[main_v], image, cfg)
+            d = detect(handgun[bags[0]][main_v], image, cfg)
             report[f"{s}_detect_s"] = time.time() - t0
             report[f"{s}_detections"] = {
                 "boxes": d.boxes.round(1).tolist(),
@@ -373,58 +392,57 @@ def main(argv=None) -> int:
             }
             draw(figures / f"{s}_{k:04d}.png", image, d.boxes, d.scores)
 
-    # Pistols, leave one scene out; each fold calibrated on a scene it did not see as a
-    # negative.
+    # Pistols: each scene scored by its fold's models (leave one scene out).
     raw, gts = [], []
     kept = {v: [] for v in variants}
     aim_kept = []
-    names = list(scenes)
-    n_loo = len(names) if not args.small else min(2, len(names))
-    fold_thresholds = {v: {} for v in variants}
-    calibration_scenes = {}
-    for j, held in enumerate(names[:n_loo]):
-        others = [s for s in names if s != held]
-        calib = names[(j + 1) % len(names)]
-        calibration_scenes[held] = calib
-        models = handgun_models(others, [s for s in others if s != calib])
+    for held in bags:
         image, boxes = scenes[held]
         for v in variants:
-            t_fold = calibrated(models[v], [calib], True, v)
-            fold_thresholds[v][held] = t_fold
-            d = detect(models[v], image, at_zero(v))
-            kept[v].append(above([(d.boxes, d.scores)], t_fold)[0])
+            d = detect(handgun[held][v], image, at_zero(v))
+            kept[v].append(above([(d.boxes, d.scores)], t_hand[v][held])[0])
             if v == main_v:
                 raw.append((d.boxes, d.scores))
-                t_aim = calibrated(models[v], [calib], True, v, rate=AIM_FALSE_ALARMS_PER_IMAGE)
-                aim_thresholds["pistols"][held] = t_aim
-                aim_kept.append(above([(d.boxes, d.scores)], t_aim)[0])
+                aim_kept.append(above([(d.boxes, d.scores)], aim_thresholds["handgun"][held])[0])
         gts.append(boxes)
         draw(figures / f"pistol_{held}.png", image, *kept[main_v][-1], boxes)
-    thresholds_used["pistols"] = fold_thresholds[main_v]
-    other_thresholds["pistols"] = fold_thresholds[other_v]
-    report["pistol_calibration_scenes"] = calibration_scenes
+    report["calibration_scenes"] = calibration_scenes
     name = "pistols (leave one scene out)"
     tables[name] = evaluate(kept[main_v], gts, THETAS)
     other_tables[name] = evaluate(kept[other_v], gts, THETAS)
     aim_tables[name] = evaluate(aim_kept, gts, THETAS)
     sweeps["pistols"] = sweep(raw, gts, thresholds)
 
-    # Razor blades (one model; both votings).
+    # Razor-blade folds (one model per fold; both votings).
     # 2000 words: the larger codebook did not help the razor blade on the development run.
     main_r, other_r = VOTING["razor"], other[VOTING["razor"]]
     razor_cfg = dataclasses.replace(train_cfg, object_size=80.0, codebook_size=2000)
-    razor_model = train_aism(
-        razor_train, razor_cfg, negatives=[background_of(*scenes[s]) for s in scenes]
-    )
-    t_razor = {v: calibrated(razor_model, list(scenes), False, v, "razor") for v in variants}
+    razor = {}
+    for b in bags:
+        model = train_aism(
+            razor_train, razor_cfg, negatives=[background_of(*scenes[s]) for s in negatives_of[b]]
+        )
+        razor[b] = dict.fromkeys(variants, model)
+    t_razor = {
+        v: {b: calibrated(razor[b][v], [calibration_scenes[b]], False, v, "razor") for b in bags}
+        for v in variants
+    }
+    aim_thresholds["razor"] = {
+        b: calibrated(
+            razor[b][main_r],
+            [calibration_scenes[b]],
+            False,
+            main_r,
+            "razor",
+            rate=AIM_FALSE_ALARMS_PER_IMAGE,
+        )
+        for b in bags
+    }
     thresholds_used["razor"] = t_razor[main_r]
     other_thresholds["razor"] = t_razor[other_r]
     name = "razor blades (held-out crops in bags)"
-    aim_thresholds["razor"] = calibrated(
-        razor_model, list(scenes), False, main_r, "razor", rate=AIM_FALSE_ALARMS_PER_IMAGE
-    )
     tables[name], other_tables[name], sweeps["razor"], aim_tables[name] = score_composites(
-        dict.fromkeys(variants, razor_model),
+        razor,
         "razor",
         razor_test,
         (60, 100),
@@ -456,9 +474,9 @@ def main(argv=None) -> int:
         if args.seed == 1
         else f"development composites (seed {args.seed}; the pistol folds are the test ones)"
     )
-    pistol_t = ", ".join(
-        f"{s} {t:.2f} (from {calibration_scenes[s]})" for s, t in fold_thresholds[main_v].items()
-    )
+
+    def fold_line(ts):
+        return ", ".join(f"{b} {t:.2f} (from {calibration_scenes[b]})" for b, t in ts.items())
 
     def threshold_line(ts):
         return ", ".join(
@@ -482,11 +500,12 @@ def main(argv=None) -> int:
         "`scale`: scale only); the handguns' rotation-aware boxes moved "
         f"{HANDGUN_KEYPOINT_BOX:g} of the way towards their supporting keypoints' extent "
         "(`keypoint_box_weight`). "
-        f"Score threshold of each model from its false alarms on the bag "
-        f"images without the composited object, at {FALSE_ALARMS_PER_IMAGE:g} false alarms per "
-        f"image (`threshold_from_negatives`): revolver {thresholds_used['revolver']:.2f}, "
-        f"razor blade {thresholds_used['razor']:.2f}, "
-        f"pistol folds {pistol_t}, each from its fold's calibration scene; "
+        "One fold per bag scene: its composites and its pistol are scored by models that never "
+        "saw that scene. Score threshold of each fold's model from its false alarms on the "
+        "fold's calibration scene (not one of its training negatives), at "
+        f"{FALSE_ALARMS_PER_IMAGE:g} false alarms per image (`threshold_from_negatives`): "
+        f"handgun folds {fold_line(thresholds_used['handgun'])}; razor-blade folds "
+        f"{fold_line(thresholds_used['razor'])}; "
         f"{'--small run; ' if args.small else ''}runtime {report['runtime_s']:.0f} s.",
         "",
         format_table(tables),
@@ -494,14 +513,18 @@ def main(argv=None) -> int:
         "",
         "For comparison, the other voting (handguns: scale, with their pistol-crop recipe "
         f"{PISTOL_CROP_ANGLES['scale']}; razor blade: rotation, same model), calibrated the same "
-        "way (thresholds: " + threshold_line(other_thresholds) + "):",
+        f"way (thresholds of the folds {'/'.join(bags)}: "
+        + threshold_line(other_thresholds)
+        + "):",
         "",
         format_table(other_tables),
         "False alarms per image: " + fp_line(other_tables) + ".",
         "",
         f"At the aim's operating point (at most one false alarm per image): the main voting "
         f"with each threshold calibrated the same way at {AIM_FALSE_ALARMS_PER_IMAGE:g} false "
-        "alarm per negative image (thresholds: " + threshold_line(aim_thresholds) + "):",
+        f"alarm per negative image (thresholds of the folds {'/'.join(bags)}: "
+        + threshold_line(aim_thresholds)
+        + "):",
         "",
         format_table(aim_tables),
         "False alarms per image: " + fp_line(aim_tables) + ".",
