@@ -1,5 +1,6 @@
 """AISM detector on procedurally drawn objects: voting, training, detection, save/load."""
 
+import dataclasses
 import json
 
 import cv2
@@ -469,3 +470,30 @@ def test_detect_jit_entry_points_reused(trained):
     detect(model, scene2, DetectConfig(threshold=0.5))
     # Padding to power-of-two buckets: a similar image does not recompile the voting.
     assert cast_votes._cache_size() <= before + 1
+
+
+def test_min_support_keeps_modes_with_enough_distinct_keypoints(trained):
+    model, crop, box = trained
+    scene, true_box = paste(crop, box, (420, 520), (150, 120))
+    zero = DetectConfig(threshold=0.0, max_side=None)
+    every = detect(model, scene, zero)
+    # Distinct supporting keypoints of each detection, counted from the votes.
+    counts = [np.unique(np.asarray(every.votes.features)[sup]).size for sup in every.support]
+    assert max(counts) >= 10
+    for k in (2, 5, 10):
+        got = detect(model, scene, dataclasses.replace(zero, min_support=k))
+        want = every.boxes[np.asarray(counts) >= k]
+        np.testing.assert_allclose(got.boxes, want)
+    # The object itself survives a high support floor.
+    strict = detect(model, scene, dataclasses.replace(zero, min_support=10))
+    assert float(iou(strict.boxes[0], true_box)) > 0.6
+    # No mode can be supported by more keypoints than the image has.
+    n = every.features.n_keypoints
+    assert detect(model, scene, dataclasses.replace(zero, min_support=n + 1)).boxes.shape[0] == 0
+
+
+@pytest.mark.parametrize("bad", [0, -1, True])
+def test_min_support_errors(trained, bad):
+    model, crop, box = trained
+    with pytest.raises(ValueError, match="config.min_support: expected an integer >= 1"):
+        detect(model, crop, DetectConfig(min_support=bad))

@@ -48,6 +48,9 @@ class DetectConfig:
       because the weaker modes next to an object are mostly votes of its parts cast at a
       wrong scale or place: kept, they are false alarms that overlap the object a little.
     - `threshold`: smallest score kept (score = summed vote weight of the mode).
+    - `min_support`: fewest distinct test keypoints among a kept mode's supporting votes
+      (1, the default: any mode; a mode of one or two keypoints is one or two parts that
+      happen to agree, a frequent false alarm in clutter).
     - `max_detections`: most detections returned.
     """
 
@@ -66,6 +69,7 @@ class DetectConfig:
     keypoint_box_weight: float = 0.0
     merge_iou: float = 0.05
     threshold: float = 1.0
+    min_support: int = 1
     max_detections: int = 10
 
 
@@ -187,7 +191,8 @@ def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) 
        of the boxes its votes imply (of those of the dominant aspect, `dominant_box`, when
        `config.aspect_bandwidth` is set).
     4. Overlapping candidates are merged (the stronger kept), scores below
-       `config.threshold` dropped; with `config.keypoint_box_weight` > 0 each kept box is
+       `config.threshold` and modes with fewer than `config.min_support` distinct
+       supporting keypoints dropped; with `config.keypoint_box_weight` > 0 each kept box is
        moved towards the extent of its supporting keypoints (`keypoint_box`); boxes are
        mapped back to the image's own pixels.
 
@@ -202,6 +207,12 @@ def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) 
     `Detections` (boxes, scores, scales, support, votes, features), strongest first;
     K = 0 when nothing passes (also for an image without keypoints).
     """
+    if isinstance(config.min_support, bool) or not (
+        isinstance(config.min_support, (int, np.integer)) and config.min_support >= 1
+    ):
+        raise ValueError(
+            f"config.min_support: expected an integer >= 1, got {config.min_support!r}"
+        )
     if not 0.0 <= config.keypoint_box_weight <= 1.0:
         raise ValueError(
             f"config.keypoint_box_weight: expected a value in [0, 1], got "
@@ -294,7 +305,12 @@ def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) 
                 sup = m_support[i]
                 m_boxes[i] = dominant_box(boxes[sup], weights[sup], config.aspect_bandwidth)
     keep = [
-        i for i in _merge(m_boxes, m_scores, config.merge_iou) if m_scores[i] >= config.threshold
+        i
+        for i in _merge(m_boxes, m_scores, config.merge_iou)
+        if m_scores[i] >= config.threshold
+        and (
+            config.min_support == 1 or np.unique(vote_feat[m_support[i]]).size >= config.min_support
+        )
     ]
     keep = keep[: config.max_detections]
     if config.keypoint_box_weight > 0:
