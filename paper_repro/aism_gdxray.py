@@ -27,16 +27,18 @@ Protocols (every score is on data the scored model did not see):
 Score threshold, per fold model: a false-alarm-rate calibration (`threshold_from_negatives`)
 on the fold's calibration scene (its pistol ignored for the handgun models; with one image
 the threshold lies just above its strongest false alarms), at `FALSE_ALARMS_PER_IMAGE`.
-That rate, the codebook size, the merging of overlapping modes and the voting (`VOTING`)
-were chosen on development composites (`--seed 2`: other places, sizes and crops drawn than
-the test composites of the default `--seed 1`), before the folds (one model for all bags,
-their backgrounds its negatives and its calibration images); the pistols have no
+Every kept detection also needs `MIN_SUPPORT` distinct supporting keypoints
+(`DetectConfig.min_support`). The support and the razor blade's voting were chosen on
+development composites in the folds (seeds 2-4: other places, sizes and crops drawn than
+the test composites of the default `--seed 1`); the rate, the codebook size, the merging of
+overlapping modes and the handguns' voting before the folds, on `--seed 2` (one model for
+all bags, their backgrounds its negatives and its calibration images). The pistols have no
 development split. The aim's operating point (at most one false alarm per image) is
 reported beside the tables: the same calibration at `AIM_FALSE_ALARMS_PER_IMAGE`.
 
 Voting (`VOTING`, chosen on the development composites): rotation-aware
-(`DetectConfig.rotation_voting`) for the handguns, scale-only for the razor blade. The other
-voting is scored too and listed after the tables: for the razor blade with the same model,
+(`DetectConfig.rotation_voting`) for both objects. The other (scale-only) voting is scored
+too and listed after the tables: for the razor blade with the same model,
 for the handguns with models whose pistol crops also have 45-degree copies
 (`PISTOL_CROP_ANGLES`, the recipe that suited scale-only voting). The handguns'
 rotation-aware boxes are moved part of the way towards the extent of each detection's
@@ -84,9 +86,9 @@ FALSE_ALARMS_PER_IMAGE = 0.2
 AIM_FALSE_ALARMS_PER_IMAGE = 1.0
 DEV_SEED = 2
 # Voting of each object's tables, chosen on the development composites (the other voting
-# is listed after the tables): rotation-aware for the handguns, scale-only for the razor
-# blade (on which rotation-aware voting scored lower).
-VOTING = {"handgun": "rotation", "razor": "scale"}
+# is listed after the tables): rotation-aware for both (for the razor blade, in the folds
+# with `MIN_SUPPORT`; before the folds, without it, scale-only voting had scored higher).
+VOTING = {"handgun": "rotation", "razor": "rotation"}
 # In-plane rotations (degrees) of the pistol crops cut from the scenes, per voting. The
 # 45-degree copies (on an edge-replicated canvas, whose whole area the training then takes
 # for the object) helped scale-only voting; with rotation-aware voting their outlines give
@@ -96,6 +98,11 @@ PISTOL_CROP_ANGLES = {"rotation": (0.0,), "scale": (0.0, 45.0)}
 # supporting keypoints (`DetectConfig.keypoint_box_weight`; chosen on the development
 # composites: same F1 at a_o > 0.3, higher at a_o > 0.5 than the mean box alone).
 HANDGUN_KEYPOINT_BOX = 0.35
+# Every model: a kept detection needs this many distinct supporting keypoints
+# (`DetectConfig.min_support`; chosen on the development composites in the folds, seeds
+# 2-4: without it, the folds' unseen bags give many false alarms of one to three
+# keypoints that outscore weak true detections).
+MIN_SUPPORT = 4
 
 
 def composite(bag: np.ndarray, crop: np.ndarray, size: float, rng: np.random.Generator, avoid=None):
@@ -229,8 +236,8 @@ def main(argv=None) -> int:
     # Codebook of 4000 words (chosen on the development composites over 2000).
     train_cfg = TrainConfig(rotations=(0.0, 90.0, 180.0, 270.0), flip=True, codebook_size=4000)
     variants = {
-        "rotation": DetectConfig(rotation_voting=True),
-        "scale": DetectConfig(rotation_voting=False),
+        "rotation": DetectConfig(rotation_voting=True, min_support=MIN_SUPPORT),
+        "scale": DetectConfig(rotation_voting=False, min_support=MIN_SUPPORT),
     }
     configs = {
         "handgun": {
@@ -251,6 +258,7 @@ def main(argv=None) -> int:
         },
         "train_config": train_cfg.to_json(),
         "false_alarms_per_image": FALSE_ALARMS_PER_IMAGE,
+        "min_support": MIN_SUPPORT,
     }
     tables, sweeps, thresholds_used = {}, {}, {}
     aim_tables, aim_thresholds = {}, {}
@@ -420,7 +428,9 @@ def main(argv=None) -> int:
     razor = {}
     for b in bags:
         model = train_aism(
-            razor_train, razor_cfg, negatives=[background_of(*scenes[s]) for s in negatives_of[b]]
+            razor_train,
+            razor_cfg,
+            negatives=[background_of(*scenes[s]) for s in negatives_of[b]],
         )
         razor[b] = dict.fromkeys(variants, model)
     t_razor = {
@@ -499,7 +509,8 @@ def main(argv=None) -> int:
         f"pistols), {VOTING['razor']} for the razor blade (`rotation`: rotation-aware, "
         "`scale`: scale only); the handguns' rotation-aware boxes moved "
         f"{HANDGUN_KEYPOINT_BOX:g} of the way towards their supporting keypoints' extent "
-        "(`keypoint_box_weight`). "
+        f"(`keypoint_box_weight`); every detection supported by at least {MIN_SUPPORT} "
+        "distinct keypoints (`min_support`). "
         "One fold per bag scene: its composites and its pistol are scored by models that never "
         "saw that scene. Score threshold of each fold's model from its false alarms on the "
         "fold's calibration scene (not one of its training negatives), at "
@@ -511,8 +522,9 @@ def main(argv=None) -> int:
         format_table(tables),
         "False alarms per image (a_o > 0.3 / 0.4 / 0.5): " + fp_line(tables) + ".",
         "",
-        "For comparison, the other voting (handguns: scale, with their pistol-crop recipe "
-        f"{PISTOL_CROP_ANGLES['scale']}; razor blade: rotation, same model), calibrated the same "
+        f"For comparison, the other voting (handguns: {other[VOTING['handgun']]}, with their "
+        f"pistol-crop recipe {PISTOL_CROP_ANGLES[other[VOTING['handgun']]]}; razor blade: "
+        f"{other[VOTING['razor']]}, same model), calibrated the same "
         f"way (thresholds of the folds {'/'.join(bags)}: "
         + threshold_line(other_thresholds)
         + "):",
