@@ -1,9 +1,11 @@
-"""`xrayjax detect --rotation-voting`: an upright-trained model boxes a turned object."""
+"""`xrayjax detect`: an upright-trained model boxes a turned object with
+`--rotation-voting`; `--min-support` keeps only well-supported detections."""
 
 import json
 
 import cv2
 import numpy as np
+import pytest
 
 from xrayjax.cli import main
 from xrayjax.detection import TrainConfig, save, train_aism
@@ -42,3 +44,30 @@ def test_rotation_voting_boxes_a_quarter_turned_object(tmp_path, capsys):
     assert float(iou(box, truth)) > 0.7
     # the box stands upright like the object (taller than wide)
     assert box[3] - box[1] > 1.8 * (box[2] - box[0])
+
+
+def test_min_support_filters_by_distinct_keypoints(tmp_path, capsys):
+    crop = _elongated_crop(1)
+    model = train_aism([crop], TrainConfig(rotations=(0.0,), codebook_size=150))
+    path = tmp_path / "model.npz"
+    save(path, model)
+    scene = np.full((300, 500), 225, np.uint8)
+    scene[90:210, 90:410] = crop
+    image = str(tmp_path / "scene.png")
+    cv2.imwrite(image, scene)
+    assert main(["detect", image, "--model", str(path), "--threshold", "0"]) == 0
+    every = json.loads(capsys.readouterr().out)
+    assert len(every["boxes"]) >= 1
+    # No detection can have more distinct supporting keypoints than the image has keypoints.
+    n = model.sift(scene).n_keypoints
+    args = ["detect", image, "--model", str(path), "--threshold", "0", "--min-support"]
+    assert main([*args, str(n + 1)]) == 0
+    assert json.loads(capsys.readouterr().out) == {"boxes": [], "scores": []}
+    # The object itself has many: it survives a floor of 10.
+    assert main([*args, "10"]) == 0
+    strict = json.loads(capsys.readouterr().out)
+    assert strict["boxes"][0] == every["boxes"][0]
+    for bad in ("0", "-3", "two"):
+        with pytest.raises(SystemExit):
+            main([*args, bad])
+        assert "--min-support: expected an integer >= 1" in capsys.readouterr().err

@@ -6,6 +6,16 @@ NAME = "detect"
 HELP = "detect the trained object in an image; prints {'boxes': ..., 'scores': ...} as JSON"
 
 
+def _at_least_one(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "image", metavar="IMAGE", help="X-ray image (PNG, JPEG, TIFF; gray, RGB or 16-bit)"
@@ -15,6 +25,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threshold", type=float, default=None, help="score threshold")
     parser.add_argument(
         "--max-side", type=int, default=None, help="working image size (longer side)"
+    )
+    parser.add_argument(
+        "--min-support",
+        type=_at_least_one,
+        default=None,
+        metavar="N",
+        help="keep only detections supported by at least N distinct keypoints (default 1)",
     )
     parser.add_argument(
         "--rotation-voting",
@@ -54,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
         changes["max_side"] = args.max_side
     if args.rotation_voting:
         changes["rotation_voting"] = True
+    if args.min_support is not None:
+        changes["min_support"] = args.min_support
     config = dataclasses.replace(config, **changes)
     dets = detect(model, image, config)
     result = {
