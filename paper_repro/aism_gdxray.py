@@ -315,6 +315,31 @@ def main(argv=None) -> int:
     calibration_scenes = {b: bags[(j + 1) % len(bags)] for j, b in enumerate(bags)}
     negatives_of = {b: [s for s in bags if s not in (b, calibration_scenes[b])] for b in bags}
 
+    def fold_thresholds(models, obj, ignore_pistols):
+        """Each fold's thresholds from its calibration scene: per voting at
+        `FALSE_ALARMS_PER_IMAGE` (`[voting][bag]`), and the main voting's at the aim's rate
+        (`[bag]`)."""
+        t = {
+            v: {
+                b: calibrated(models[b][v], [calibration_scenes[b]], ignore_pistols, v, obj)
+                for b in bags
+            }
+            for v in variants
+        }
+        main = VOTING[obj]
+        aim = {
+            b: calibrated(
+                models[b][main],
+                [calibration_scenes[b]],
+                ignore_pistols,
+                main,
+                obj,
+                rate=AIM_FALSE_ALARMS_PER_IMAGE,
+            )
+            for b in bags
+        }
+        return t, aim
+
     def score_composites(models, obj, crops, size_range, drop_pistol, n_draw, prefix, t, t_aim):
         """Test crops composited into the bags in turn, each scored by its bag's fold models
         `models[bag][voting]` with every voting: the tables of the main and the other voting
@@ -357,20 +382,7 @@ def main(argv=None) -> int:
     t0 = time.time()
     handgun = {b: handgun_models([s for s in bags if s != b], negatives_of[b]) for b in bags}
     report["handgun_train_s"] = (time.time() - t0) / (len(bags) * len(variants))
-    t_hand = {
-        v: {b: calibrated(handgun[b][v], [calibration_scenes[b]], True, v) for b in bags}
-        for v in variants
-    }
-    aim_thresholds["handgun"] = {
-        b: calibrated(
-            handgun[b][main_v],
-            [calibration_scenes[b]],
-            True,
-            main_v,
-            rate=AIM_FALSE_ALARMS_PER_IMAGE,
-        )
-        for b in bags
-    }
+    t_hand, aim_thresholds["handgun"] = fold_thresholds(handgun, "handgun", True)
     thresholds_used["handgun"] = t_hand[main_v]
     other_thresholds["handgun"] = t_hand[other_v]
     name = "revolver (held-out crops in bags)"
@@ -433,21 +445,7 @@ def main(argv=None) -> int:
             negatives=[background_of(*scenes[s]) for s in negatives_of[b]],
         )
         razor[b] = dict.fromkeys(variants, model)
-    t_razor = {
-        v: {b: calibrated(razor[b][v], [calibration_scenes[b]], False, v, "razor") for b in bags}
-        for v in variants
-    }
-    aim_thresholds["razor"] = {
-        b: calibrated(
-            razor[b][main_r],
-            [calibration_scenes[b]],
-            False,
-            main_r,
-            "razor",
-            rate=AIM_FALSE_ALARMS_PER_IMAGE,
-        )
-        for b in bags
-    }
+    t_razor, aim_thresholds["razor"] = fold_thresholds(razor, "razor", False)
     thresholds_used["razor"] = t_razor[main_r]
     other_thresholds["razor"] = t_razor[other_r]
     name = "razor blades (held-out crops in bags)"
