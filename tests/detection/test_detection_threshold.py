@@ -132,3 +132,31 @@ def test_dominant_box_errors():
         dominant_box(box, np.zeros(1), 0.2)
     with pytest.raises(ValueError, match="aspect_bandwidth"):
         dominant_box(box, np.ones(1), 0.0)
+
+
+def test_threshold_from_negatives_counts_only_modes_with_enough_support():
+    crop = blobs(1, (120, 150), 25)
+    crop[:6], crop[-6:], crop[:, :6], crop[:, -6:] = 225, 225, 225, 225
+    model = train_aism([crop], TrainConfig(object_size=None, codebook_size=120, max_occurrences=16))
+    negatives = [blobs(s) for s in (2, 3, 4)]
+    zero = DetectConfig(max_side=None, threshold=0.0)
+    dets = [detect(model, im, zero) for im in negatives]
+    # Each false alarm's distinct supporting keypoints, counted from its votes.
+    support = [
+        np.array([np.unique(np.asarray(d.votes.features)[s]).size for s in d.support], int)
+        for d in dets
+    ]
+    pooled = np.concatenate(support)
+    k = 3
+    assert (pooled < k).any() and (pooled >= k).any()  # the floor drops some, keeps some
+    differs = False
+    for rate in (0.0, 1.0 / 3.0, 1.0):
+        config = DetectConfig(max_side=None, min_support=k)
+        got = threshold_from_negatives(model, negatives, config, rate)
+        assert got.min_support == k  # kept, and used in the calibration:
+        want = false_alarm_threshold(
+            [d.scores[n >= k] for d, n in zip(dets, support, strict=True)], rate
+        )
+        assert got.threshold == want
+        differs |= want != false_alarm_threshold([d.scores for d in dets], rate)
+    assert differs  # the floor changes the calibration here
