@@ -8,7 +8,12 @@ from ._detect import (
     match_codebook as match_codebook,
 )
 from ._features import Features as Features, sift as sift
-from ._image import crop_around as crop_around, shrink_to as shrink_to, to_gray8 as to_gray8
+from ._image import (
+    crop_around as crop_around,
+    optical_density8 as optical_density8,
+    shrink_to as shrink_to,
+    to_gray8 as to_gray8,
+)
 from ._kmeans import KMeansResult as KMeansResult, kmeans as kmeans
 from ._model import (
     AISMModel as AISMModel,

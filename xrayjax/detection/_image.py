@@ -57,6 +57,19 @@ def to_gray8(image: Any, name: str = "image") -> np.ndarray:
     )
 
 
+def optical_density8(image: Any) -> np.ndarray:
+    """The optical density `-ln((g + 1) / 256)` of the 8-bit gray image `g` (`to_gray8`),
+    rescaled to 8 bits: 0 for the open beam (gray 255), 255 for gray 0.
+
+    Attenuations add along a ray, so in optical density an object lying over clutter is
+    the clutter plus the object: its edges keep their contrast, where in gray levels they
+    are scaled down by the clutter's transmission.
+    """
+    gray = to_gray8(image).astype(np.float64)
+    density = -np.log((gray + 1.0) / 256.0)
+    return np.round(density * (255.0 / np.log(256.0))).astype(np.uint8)
+
+
 def shrink_to(image: np.ndarray, max_side: int | None) -> tuple[np.ndarray, float]:
     """Shrink `image` so that its longer side is at most `max_side` pixels (never enlarged).
 

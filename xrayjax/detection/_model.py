@@ -15,7 +15,7 @@ import numpy as np
 from jaxtyping import Array, Float, Int
 
 from ._features import Features, sift
-from ._image import shrink_to, to_gray8
+from ._image import optical_density8, shrink_to, to_gray8
 from ._kmeans import kmeans, nearest_centres
 from ._segment import segment_object
 
@@ -31,6 +31,9 @@ class TrainConfig:
 
     - `root`: RootSIFT descriptors (else L2-normalised SIFT).
     - `contrast_threshold`, `edge_threshold`, `sigma`: OpenCV SIFT settings.
+    - `optical_density`: SIFT on the image's optical density (`optical_density8`) rather
+      than its gray levels, here and in `detect`: an object over clutter keeps its edges'
+      contrast (attenuations add).
     - `min_keypoint_scale`: keypoints smaller than this (pixels, OpenCV size) are ignored
       here and in `detect`.
     - `object_size`: each crop is resized so that its object's longer box side is this
@@ -49,6 +52,7 @@ class TrainConfig:
     contrast_threshold: float = 0.04
     edge_threshold: float = 10.0
     sigma: float = 1.6
+    optical_density: bool = False
     min_keypoint_scale: float = 3.0
     object_size: float | None = 200.0
     rotations: tuple[float, ...] = (0.0,)
@@ -62,11 +66,11 @@ class TrainConfig:
     seed: int = 0
 
     def sift(self, image: Any, mask: Any = None) -> Features:
-        """SIFT features of `image` with these settings (RootSIFT, thresholds, sigma); no
-        keypoint is dropped here.
+        """SIFT features of `image` with these settings (RootSIFT, thresholds, sigma, optical
+        density); no keypoint is dropped here.
         """
         return sift(
-            image,
+            optical_density8(image) if self.optical_density else image,
             mask,
             root=self.root,
             contrast_threshold=self.contrast_threshold,
