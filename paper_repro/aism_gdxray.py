@@ -28,7 +28,8 @@ Score threshold, per fold model: a false-alarm-rate calibration (`threshold_from
 on the fold's calibration scene (its pistol ignored for the handgun models; with one image
 the threshold lies just above its strongest false alarms), at `FALSE_ALARMS_PER_IMAGE`.
 Every kept detection also needs `MIN_SUPPORT` distinct supporting keypoints
-(`DetectConfig.min_support`). The support and the razor blade's voting were chosen on
+(`DetectConfig.min_support`), and the handgun models take SIFT features of the optical
+density (`HANDGUN_OPTICAL_DENSITY`). These and the razor blade's voting were chosen on
 development composites in the folds (seeds 2-4: other places, sizes and crops drawn than
 the test composites of the default `--seed 1`); the rate, the codebook size, the merging of
 overlapping modes and the handguns' voting before the folds, on `--seed 2` (one model for
@@ -103,6 +104,10 @@ HANDGUN_KEYPOINT_BOX = 0.35
 # 2-4: without it, the folds' unseen bags give many false alarms of one to three
 # keypoints that outscore weak true detections).
 MIN_SUPPORT = 4
+# Handgun models: SIFT on the optical density (`TrainConfig.optical_density`; chosen on the
+# development composites in the folds: a gun over clutter keeps its edges). Not for the
+# razor blade, whose faint blade loses its keypoints there.
+HANDGUN_OPTICAL_DENSITY = True
 
 
 def composite(bag: np.ndarray, crop: np.ndarray, size: float, rng: np.random.Generator, avoid=None):
@@ -234,7 +239,12 @@ def main(argv=None) -> int:
         if k in data.image_numbers(s):
             scenes[s] = (data.load_image(s, k), data.ground_truth(s)[k])
     # Codebook of 4000 words (chosen on the development composites over 2000).
-    train_cfg = TrainConfig(rotations=(0.0, 90.0, 180.0, 270.0), flip=True, codebook_size=4000)
+    train_cfg = TrainConfig(
+        rotations=(0.0, 90.0, 180.0, 270.0),
+        flip=True,
+        codebook_size=4000,
+        optical_density=HANDGUN_OPTICAL_DENSITY,
+    )
     variants = {
         "rotation": DetectConfig(rotation_voting=True, min_support=MIN_SUPPORT),
         "scale": DetectConfig(rotation_voting=False, min_support=MIN_SUPPORT),
@@ -436,7 +446,9 @@ def main(argv=None) -> int:
     # Razor-blade folds (one model per fold; both votings).
     # 2000 words: the larger codebook did not help the razor blade on the development run.
     main_r, other_r = VOTING["razor"], other[VOTING["razor"]]
-    razor_cfg = dataclasses.replace(train_cfg, object_size=80.0, codebook_size=2000)
+    razor_cfg = dataclasses.replace(
+        train_cfg, object_size=80.0, codebook_size=2000, optical_density=False
+    )
     razor = {}
     for b in bags:
         model = train_aism(
@@ -508,7 +520,9 @@ def main(argv=None) -> int:
         "`scale`: scale only); the handguns' rotation-aware boxes moved "
         f"{HANDGUN_KEYPOINT_BOX:g} of the way towards their supporting keypoints' extent "
         f"(`keypoint_box_weight`); every detection supported by at least {MIN_SUPPORT} "
-        "distinct keypoints (`min_support`). "
+        "distinct keypoints (`min_support`); the handgun models' SIFT features "
+        f"{'of the optical density' if HANDGUN_OPTICAL_DENSITY else 'of the gray levels'} "
+        "(`optical_density`). "
         "One fold per bag scene: its composites and its pistol are scored by models that never "
         "saw that scene. Score threshold of each fold's model from its false alarms on the "
         "fold's calibration scene (not one of its training negatives), at "
