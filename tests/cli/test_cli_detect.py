@@ -1,5 +1,6 @@
 """`xrayjax detect`: an upright-trained model boxes a turned object with
-`--rotation-voting`; `--min-support` keeps only well-supported detections."""
+`--rotation-voting`; `--min-support` keeps only well-supported detections; a model trained
+with `--optical-density` finds its object behind an absorber."""
 
 import json
 
@@ -8,7 +9,7 @@ import numpy as np
 import pytest
 
 from xrayjax.cli import main
-from xrayjax.detection import TrainConfig, save, train_aism
+from xrayjax.detection import TrainConfig, load, save, train_aism
 from xrayjax.evaluation import iou
 
 
@@ -71,3 +72,26 @@ def test_min_support_filters_by_distinct_keypoints(tmp_path, capsys):
         with pytest.raises(SystemExit):
             main([*args, bad])
         assert "--min-support: expected an integer >= 1" in capsys.readouterr().err
+
+
+def test_optical_density_model_from_the_train_command(tmp_path, capsys):
+    crops = tmp_path / "crops"
+    crops.mkdir()
+    crop = _elongated_crop(2)
+    cv2.imwrite(str(crops / "obj_0001.png"), crop)
+    path = tmp_path / "model.npz"
+    train = ["train", "--object", "thing", str(crops), "--out", str(path), "--rotations", "0"]
+    assert main([*train, "--codebook-size", "120", "--optical-density"]) == 0
+    capsys.readouterr()
+    assert load(path).config.optical_density
+    scene = np.full((300, 500), 225, np.uint8)
+    scene[90:210, 90:410] = crop
+    scene = np.round(scene * 0.3).astype(np.uint8)  # everything behind an absorber
+    ys, xs = np.nonzero(scene < 0.3 * 150)
+    truth = np.array([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1], float)
+    image = str(tmp_path / "scene.png")
+    cv2.imwrite(image, scene)
+    assert main(["detect", image, "--model", str(path), "--threshold", "0.5"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["boxes"]) >= 1
+    assert float(iou(np.array(out["boxes"][0]), truth)) > 0.6

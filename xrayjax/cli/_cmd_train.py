@@ -27,6 +27,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rotations", type=float, nargs="*", default=[0.0, 90.0, 180.0, 270.0])
     parser.add_argument("--flip", action=argparse.BooleanOptionalAction, default=True)
     parser.add_argument("--sift", action="store_true", help="plain SIFT instead of RootSIFT")
+    parser.add_argument(
+        "--optical-density",
+        action="store_true",
+        help="SIFT on the optical density -ln(I) instead of the gray levels (objects over "
+        "clutter keep their edges; stored in the model, used by detect)",
+    )
     parser.add_argument("--codebook-size", type=int, default=2000)
     parser.add_argument("--every", type=int, default=1, help="use every n-th crop of each folder")
 
@@ -85,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("no training crop found")
     config = TrainConfig(
         root=not args.sift,
+        optical_density=args.optical_density,
         rotations=tuple(args.rotations) or (0.0,),
         flip=args.flip,
         codebook_size=args.codebook_size,
