@@ -305,17 +305,15 @@ def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) 
                 sup = m_support[i]
                 m_boxes[i] = dominant_box(boxes[sup], weights[sup], config.aspect_bandwidth)
     keep = [
-        i
-        for i in _merge(m_boxes, m_scores, config.merge_iou)
-        if m_scores[i] >= config.threshold
-        and (
-            config.min_support == 1 or np.unique(vote_feat[m_support[i]]).size >= config.min_support
-        )
+        i for i in _merge(m_boxes, m_scores, config.merge_iou) if m_scores[i] >= config.threshold
     ]
+    # The distinct test keypoints behind a candidate, found once and only when a rule asks.
+    keypoints = functools.cache(lambda i: np.unique(vote_feat[m_support[i]]))
+    keep = [i for i in keep if config.min_support == 1 or keypoints(i).size >= config.min_support]
     keep = keep[: config.max_detections]
     if config.keypoint_box_weight > 0:
         for i in keep:
-            kp = np.unique(vote_feat[m_support[i]])
+            kp = keypoints(i)
             m_boxes[i] = keypoint_box(
                 m_boxes[i], feats.positions[kp], feats.scales[kp], config.keypoint_box_weight
             )
