@@ -328,7 +328,7 @@ def main(argv=None) -> int:
     def fold_thresholds(models, obj, ignore_pistols):
         """Each fold's thresholds from its calibration scene: per voting at
         `FALSE_ALARMS_PER_IMAGE` (`[voting][bag]`), and the main voting's at the aim's rate
-        (`[bag]`)."""
+        (`[bag]`); also recorded under `obj` for the report."""
         t = {
             v: {
                 b: calibrated(models[b][v], [calibration_scenes[b]], ignore_pistols, v, obj)
@@ -348,6 +348,8 @@ def main(argv=None) -> int:
             )
             for b in bags
         }
+        thresholds_used[obj], other_thresholds[obj] = t[main], t[other[main]]
+        aim_thresholds[obj] = aim
         return t, aim
 
     def score_composites(models, obj, crops, size_range, drop_pistol, n_draw, prefix, t, t_aim):
@@ -392,9 +394,7 @@ def main(argv=None) -> int:
     t0 = time.time()
     handgun = {b: handgun_models([s for s in bags if s != b], negatives_of[b]) for b in bags}
     report["handgun_train_s"] = (time.time() - t0) / (len(bags) * len(variants))
-    t_hand, aim_thresholds["handgun"] = fold_thresholds(handgun, "handgun", True)
-    thresholds_used["handgun"] = t_hand[main_v]
-    other_thresholds["handgun"] = t_hand[other_v]
+    t_hand, t_hand_aim = fold_thresholds(handgun, "handgun", True)
     name = "revolver (held-out crops in bags)"
     tables[name], other_tables[name], sweeps["revolver"], aim_tables[name] = score_composites(
         handgun,
@@ -405,7 +405,7 @@ def main(argv=None) -> int:
         6,
         "revolver",
         t_hand,
-        aim_thresholds["handgun"],
+        t_hand_aim,
     )
 
     # B0044 (bad pose, full size) and B0042 shown, with the first fold's model.
@@ -433,7 +433,7 @@ def main(argv=None) -> int:
             kept[v].append(above([(d.boxes, d.scores)], t_hand[v][held])[0])
             if v == main_v:
                 raw.append((d.boxes, d.scores))
-                aim_kept.append(above([(d.boxes, d.scores)], aim_thresholds["handgun"][held])[0])
+                aim_kept.append(above([(d.boxes, d.scores)], t_hand_aim[held])[0])
         gts.append(boxes)
         draw(figures / f"pistol_{held}.png", image, *kept[main_v][-1], boxes)
     report["calibration_scenes"] = calibration_scenes
@@ -445,7 +445,6 @@ def main(argv=None) -> int:
 
     # Razor-blade folds (one model per fold; both votings).
     # 2000 words: the larger codebook did not help the razor blade on the development run.
-    main_r, other_r = VOTING["razor"], other[VOTING["razor"]]
     razor_cfg = dataclasses.replace(
         train_cfg, object_size=80.0, codebook_size=2000, optical_density=False
     )
@@ -457,9 +456,7 @@ def main(argv=None) -> int:
             negatives=[background_of(*scenes[s]) for s in negatives_of[b]],
         )
         razor[b] = dict.fromkeys(variants, model)
-    t_razor, aim_thresholds["razor"] = fold_thresholds(razor, "razor", False)
-    thresholds_used["razor"] = t_razor[main_r]
-    other_thresholds["razor"] = t_razor[other_r]
+    t_razor, t_razor_aim = fold_thresholds(razor, "razor", False)
     name = "razor blades (held-out crops in bags)"
     tables[name], other_tables[name], sweeps["razor"], aim_tables[name] = score_composites(
         razor,
@@ -470,7 +467,7 @@ def main(argv=None) -> int:
         4,
         "razor",
         t_razor,
-        aim_thresholds["razor"],
+        t_razor_aim,
     )
 
     report["thresholds"] = thresholds_used
