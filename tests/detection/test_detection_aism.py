@@ -22,6 +22,7 @@ from xrayjax.detection import (
     strongest_bins,
     train_aism,
 )
+from xrayjax.detection._detect import select_modes
 from xrayjax.evaluation import iou
 
 BACKGROUND = 225
@@ -472,6 +473,16 @@ def test_detect_jit_entry_points_reused(trained):
     assert cast_votes._cache_size() <= before + 1
 
 
+def _overlaps(a, b, merge_iou):
+    """The merge rule written out: IoU above `merge_iou`, or `a` mostly inside `b`."""
+    w = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    h = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    area_a = (a[2] - a[0]) * (a[3] - a[1])
+    area_b = (b[2] - b[0]) * (b[3] - b[1])
+    inter = w * h
+    return inter / (area_a + area_b - inter) > merge_iou or inter / area_a > 0.7
+
+
 def test_min_support_keeps_modes_with_enough_distinct_keypoints(trained):
     model, crop, box = trained
     scene, true_box = paste(crop, box, (420, 520), (150, 120))
@@ -482,14 +493,54 @@ def test_min_support_keeps_modes_with_enough_distinct_keypoints(trained):
     assert max(counts) >= 10
     for k in (2, 5, 10):
         got = detect(model, scene, dataclasses.replace(zero, min_support=k))
-        want = every.boxes[np.asarray(counts) >= k]
-        np.testing.assert_allclose(got.boxes, want)
+        got_counts = [np.unique(np.asarray(got.votes.features)[s]).size for s in got.support]
+        assert min(got_counts) >= k
+        # Every unfiltered detection with enough support is kept, or absorbed by a
+        # stronger kept one (the greedy merge over the supported candidates).
+        for b, sc, c in zip(every.boxes, every.scores, counts, strict=True):
+            if c >= k:
+                kept = np.abs(got.boxes - b).max(axis=1).min() < 1e-9
+                absorbed = any(
+                    _overlaps(b, g, zero.merge_iou)
+                    for g, gs in zip(got.boxes, got.scores, strict=True)
+                    if gs >= sc
+                )
+                assert kept or absorbed
+        # What is kept obeys the merge rule among itself.
+        for i in range(len(got.scores)):
+            for j in range(i):
+                assert not _overlaps(got.boxes[i], got.boxes[j], zero.merge_iou)
     # The object itself survives a high support floor.
     strict = detect(model, scene, dataclasses.replace(zero, min_support=10))
     assert float(iou(strict.boxes[0], true_box)) > 0.6
     # No mode can be supported by more keypoints than the image has.
     n = every.features.n_keypoints
     assert detect(model, scene, dataclasses.replace(zero, min_support=n + 1)).boxes.shape[0] == 0
+
+
+def test_select_modes_drops_unsupported_modes_before_the_merge():
+    boxes = np.array(
+        [
+            [0.0, 0.0, 100.0, 100.0],  # strong, 2 keypoints
+            [10.0, 10.0, 110.0, 110.0],  # overlaps it (IoU 0.68), 12 keypoints
+            [300.0, 300.0, 350.0, 350.0],  # apart, 6 keypoints
+            [305.0, 305.0, 345.0, 345.0],  # inside the one before, 8 keypoints
+        ]
+    )
+    scores = np.array([2.0, 0.5, 0.3, 0.2])
+    support = np.array([2, 12, 6, 8])
+    config = DetectConfig(threshold=0.0)
+    # Without a floor the strong mode absorbs its neighbour, the third the fourth.
+    assert select_modes(boxes, scores, support >= 1, config) == [0, 2]
+    # With a floor of 5 the strong mode goes first, so its neighbour is kept.
+    assert select_modes(boxes, scores, support >= 5, config) == [1, 2]
+    # Of 7 only the fourth: the third no longer absorbs it.
+    assert select_modes(boxes, scores, support >= 7, config) == [1, 3]
+    # The threshold and the count limit apply after the merge.
+    assert select_modes(boxes, scores, support >= 5, DetectConfig(threshold=0.4)) == [1]
+    one = DetectConfig(threshold=0.0, max_detections=1)
+    assert select_modes(boxes, scores, support >= 5, one) == [1]
+    assert select_modes(boxes, scores, np.zeros(4, bool), config) == []
 
 
 @pytest.mark.parametrize("bad", [0, -1, True])

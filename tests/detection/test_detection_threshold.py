@@ -1,6 +1,8 @@
 """Score threshold from false alarms on negative images and the dominant-aspect box of a
 mode, against brute force."""
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
@@ -150,13 +152,16 @@ def test_threshold_from_negatives_counts_only_modes_with_enough_support():
     k = 3
     assert (pooled < k).any() and (pooled >= k).any()  # the floor drops some, keeps some
     differs = False
+    config = DetectConfig(max_side=None, min_support=k)
+    # The false alarms that pass the floor (dropped before the merge, so a mode absorbed by
+    # an unsupported one in `dets` may reappear here).
+    floored = [detect(model, im, dataclasses.replace(config, threshold=0.0)) for im in negatives]
+    for d in floored:
+        assert all(np.unique(np.asarray(d.votes.features)[s]).size >= k for s in d.support)
     for rate in (0.0, 1.0 / 3.0, 1.0):
-        config = DetectConfig(max_side=None, min_support=k)
         got = threshold_from_negatives(model, negatives, config, rate)
         assert got.min_support == k  # kept, and used in the calibration:
-        want = false_alarm_threshold(
-            [d.scores[n >= k] for d, n in zip(dets, support, strict=True)], rate
-        )
+        want = false_alarm_threshold([d.scores for d in floored], rate)
         assert got.threshold == want
         differs |= want != false_alarm_threshold([d.scores for d in dets], rate)
     assert differs  # the floor changes the calibration here

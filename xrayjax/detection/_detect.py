@@ -50,7 +50,8 @@ class DetectConfig:
     - `threshold`: smallest score kept (score = summed vote weight of the mode).
     - `min_support`: fewest distinct test keypoints among a kept mode's supporting votes
       (1, the default: any mode; a mode of one or two keypoints is one or two parts that
-      happen to agree, a frequent false alarm in clutter).
+      happen to agree, a frequent false alarm in clutter). Applied before the merge, so
+      that such a mode does not absorb a weaker, well-supported one that it overlaps.
     - `max_detections`: most detections returned.
     """
 
@@ -155,6 +156,23 @@ def _merge(boxes: np.ndarray, scores: np.ndarray, merge_iou: float) -> list[int]
     return keep
 
 
+def select_modes(
+    boxes: np.ndarray, scores: np.ndarray, supported: np.ndarray, config: DetectConfig
+) -> list[int]:
+    """Indices of the kept modes, strongest first: of the `supported` modes (enough
+    distinct keypoints, `config.min_support`), those that survive the merge
+    (`config.merge_iou`, strongest first) with a score of at least `config.threshold`, at
+    most `config.max_detections`. Unsupported modes go before the merge: a strong mode of
+    one or two keypoints must not absorb a weaker, well-supported mode that it overlaps."""
+    candidates = np.nonzero(np.asarray(supported, bool))[0]
+    keep = [
+        int(candidates[j])
+        for j in _merge(boxes[candidates], scores[candidates], config.merge_iou)
+        if scores[candidates[j]] >= config.threshold
+    ]
+    return keep[: config.max_detections]
+
+
 def _boxes_at_angle(outlines, points, outline_ids, weights, phi) -> np.ndarray:
     """Weighted mean of the votes' boxes, each vote's outline turned by the mode's `phi`
     (instead of the vote's own) and scaled and placed by the vote."""
@@ -190,9 +208,9 @@ def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) 
        the modes; a mode's score is its summed vote weight and its box the weighted mean
        of the boxes its votes imply (of those of the dominant aspect, `dominant_box`, when
        `config.aspect_bandwidth` is set).
-    4. Overlapping candidates are merged (the stronger kept), scores below
-       `config.threshold` and modes with fewer than `config.min_support` distinct
-       supporting keypoints dropped; with `config.keypoint_box_weight` > 0 each kept box is
+    4. Modes with fewer than `config.min_support` distinct supporting keypoints are
+       dropped, the overlapping candidates left merged (the stronger kept), and scores
+       below `config.threshold` dropped; with `config.keypoint_box_weight` > 0 each kept box is
        moved towards the extent of its supporting keypoints (`keypoint_box`); boxes are
        mapped back to the image's own pixels.
 
@@ -304,13 +322,16 @@ def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) 
             if m_scores[i] > 0:
                 sup = m_support[i]
                 m_boxes[i] = dominant_box(boxes[sup], weights[sup], config.aspect_bandwidth)
-    keep = [
-        i for i in _merge(m_boxes, m_scores, config.merge_iou) if m_scores[i] >= config.threshold
-    ]
     # The distinct test keypoints behind a candidate, found once and only when a rule asks.
     keypoints = functools.cache(lambda i: np.unique(vote_feat[m_support[i]]))
-    keep = [i for i in keep if config.min_support == 1 or keypoints(i).size >= config.min_support]
-    keep = keep[: config.max_detections]
+    supported = np.array(
+        [
+            config.min_support == 1 or keypoints(i).size >= config.min_support
+            for i in range(n_seeds)
+        ],
+        bool,
+    )
+    keep = select_modes(m_boxes, m_scores, supported, config)
     if config.keypoint_box_weight > 0:
         for i in keep:
             kp = keypoints(i)

@@ -17,7 +17,7 @@ from jaxtyping import Array, Float, Int
 from ._features import Features, sift
 from ._image import optical_density8, shrink_to, to_gray8
 from ._kmeans import kmeans, nearest_centres
-from ._segment import segment_object
+from ._segment import background_level, flat_background, segment_object
 
 FORMAT_NAME = "xrayjax-aism"
 FORMAT_VERSION = 2
@@ -45,6 +45,10 @@ class TrainConfig:
     - `max_occurrences`: most occurrences kept per codebook entry (a random subset).
     - `negative_strength`: lambda of the negative down-weighting (see `train_aism`);
       `negative_max_side`: negative images are shrunk to this longer side first.
+    - `clutter_copies`: with negatives, every training view of a crop on a flat
+      background is also seen this many times over a random patch of a negative's
+      background (X-ray superposition: the view's transmission times the patch's gray
+      levels); their keypoints near the object join the training keypoints. 0: off.
     - `seed`: seed of the k-means key and of the subsets.
     """
 
@@ -63,6 +67,7 @@ class TrainConfig:
     max_occurrences: int = 32
     negative_strength: float = 1.0
     negative_max_side: int | None = 800
+    clutter_copies: int = 0
     seed: int = 0
 
     def sift(self, image: Any, mask: Any = None) -> Features:
@@ -205,13 +210,48 @@ class _View(NamedTuple):
     base: int  # 0: the crop, 1: its mirror image
 
 
+def _over_clutter(
+    view: np.ndarray,
+    mask: np.ndarray,
+    clutter: Sequence[tuple[np.ndarray, np.ndarray]],
+    rng: np.random.Generator,
+    tries: int = 20,
+) -> np.ndarray | None:
+    """The view superposed on a random background patch of one of the `clutter` images
+    (`(gray, background mask)`): the view's transmission (gray / its background level, 1
+    away from the object) times the patch's gray levels. The patch must lie on background
+    under at least 90% of the object; `None` when no try finds one."""
+    t = np.clip(view.astype(np.float64) / max(background_level(view), 1.0), 0.0, 1.0)
+    near = cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+    t = np.where(near, t, 1.0)
+    h, w = view.shape
+    for _ in range(tries):
+        gray, bg = clutter[int(rng.integers(len(clutter)))]
+        if gray.shape[0] < h or gray.shape[1] < w:
+            py, px = max(0, h - gray.shape[0]), max(0, w - gray.shape[1])
+            gray = np.pad(gray, ((0, py), (0, px)), mode="reflect")
+            bg = np.pad(bg, ((0, py), (0, px)), mode="reflect")
+        y0 = int(rng.integers(0, gray.shape[0] - h + 1))
+        x0 = int(rng.integers(0, gray.shape[1] - w + 1))
+        if bg[y0 : y0 + h, x0 : x0 + w][mask].mean() >= 0.9:
+            patch = gray[y0 : y0 + h, x0 : x0 + w].astype(np.float64)
+            return np.round(patch * t).astype(np.uint8)
+    return None
+
+
 def _training_features(
-    crop: Any, config: TrainConfig, index: int
+    crop: Any,
+    config: TrainConfig,
+    index: int,
+    clutter: Sequence[tuple[np.ndarray, np.ndarray]] = (),
 ) -> tuple[list[_View], list[np.ndarray]]:
     """The training views of one crop and the outline of each base (crop, mirror image)
-    relative to its box centre, in model pixels."""
+    relative to its box centre, in model pixels; with `clutter` (and
+    `config.clutter_copies`), further views of a flat-background crop over clutter."""
     gray = to_gray8(crop, f"crops[{index}]")
     mask = segment_object(gray)
+    copies = config.clutter_copies if clutter and flat_background(gray) else 0
+    rng = np.random.default_rng([config.seed, index])
     box = _box_of(mask)
     size = float(max(box[2] - box[0], box[3] - box[1]))
     if config.object_size is not None:
@@ -237,13 +277,17 @@ def _training_features(
         obj = max(b[2] - b[0], b[3] - b[1])
         grow = max(3, int(0.04 * obj)) | 1
         near = cv2.dilate(m.astype(np.uint8), np.ones((grow, grow), np.uint8)) > 0
-        f = config.sift(g)
-        if f.n_keypoints:
-            col = np.clip(np.round(f.positions[:, 0]).astype(int), 0, g.shape[1] - 1)
-            row = np.clip(np.round(f.positions[:, 1]).astype(int), 0, g.shape[0] - 1)
-            f = f.select(near[row, col] & (f.scales >= config.min_keypoint_scale))
         centre = affine[:, :2] @ centres[base] + affine[:, 2]
-        views.append(_View(f, b, float(obj), centre, alpha, base))
+        shown = [g] + [_over_clutter(g, m, clutter, rng) for _ in range(copies)]
+        for image in shown:
+            if image is None:
+                continue
+            f = config.sift(image)
+            if f.n_keypoints:
+                col = np.clip(np.round(f.positions[:, 0]).astype(int), 0, g.shape[1] - 1)
+                row = np.clip(np.round(f.positions[:, 1]).astype(int), 0, g.shape[0] - 1)
+                f = f.select(near[row, col] & (f.scales >= config.min_keypoint_scale))
+            views.append(_View(f, b, float(obj), centre, alpha, base))
     return views, outlines
 
 
@@ -262,7 +306,10 @@ def turned_extent(outlines, phi, xp=np):
     return xp.stack([x.min(axis=-1), y.min(axis=-1), x.max(axis=-1), y.max(axis=-1)], axis=-1)
 
 
-def _negative_descriptors(negatives: Sequence[Any], config: TrainConfig) -> np.ndarray:
+def _negative_images(
+    negatives: Sequence[Any], config: TrainConfig
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each negative as `(gray, background mask)`, shrunk to `config.negative_max_side`."""
     out = []
     for i, item in enumerate(negatives):
         image, mask = item if isinstance(item, tuple) else (item, None)
@@ -278,7 +325,16 @@ def _negative_descriptors(negatives: Sequence[Any], config: TrainConfig) -> np.n
                 mask = cv2.resize(
                     mask.astype(np.uint8), small.shape[::-1], interpolation=cv2.INTER_NEAREST
                 )
-        f = config.sift(small, mask)
+        out.append((small, np.ones(small.shape, bool) if mask is None else np.asarray(mask) != 0))
+    return out
+
+
+def _negative_descriptors(
+    negatives: Sequence[tuple[np.ndarray, np.ndarray]], config: TrainConfig
+) -> np.ndarray:
+    out = []
+    for small, mask in negatives:
+        f = config.sift(small, None if mask.all() else mask)
         out.append(f.descriptors[f.scales >= config.min_keypoint_scale])
     return np.concatenate(out) if out else np.zeros((0, 128), np.float32)
 
@@ -309,14 +365,18 @@ def train_aism(
     (nearest-entry assignment) give it the weight `f_pos / (f_pos + lambda * f_neg)`
     (`lambda = config.negative_strength`): a word that is as common in bags as on the
     object votes with weight 1 / (1 + lambda), an object-specific word with weight near 1,
-    a background word with weight near 0.
+    a background word with weight near 0. With `config.clutter_copies`, the views of
+    each flat-background crop are also seen over random background patches of the
+    negatives (X-ray images superpose: transmissions multiply), so that the codebook and
+    the occurrences also hold the object's words as clutter alters them in a bag.
 
     **Arguments:**
 
     - `crops`: training crops, each a 2-D image (or colour) with one object on a flat,
       bright background (or cut tightly from clutter: then the whole crop is the object).
     - `config`: a `TrainConfig`.
-    - `negatives`: optional background images (or `(image, mask)` pairs).
+    - `negatives`: optional background images (or `(image, mask)` pairs); also the
+      clutter of `config.clutter_copies`.
     - `progress`: optional callback `progress(done, total)` called after each crop.
 
     **Returns:**
@@ -325,10 +385,20 @@ def train_aism(
     """
     if len(crops) == 0:
         raise ValueError("crops: expected at least one training crop")
+    copies = config.clutter_copies
+    if isinstance(copies, bool) or not (isinstance(copies, (int, np.integer)) and copies >= 0):
+        raise ValueError(f"config.clutter_copies: expected an integer >= 0, got {copies!r}")
+    if copies > 0 and not negatives:
+        raise ValueError(
+            "config.clutter_copies: the copies are drawn over the negatives' background, "
+            "but no negatives were given"
+        )
     all_feats, all_boxes, all_scales, sizes = [], [], [], []
     all_offsets, all_angles, all_outline_ids, outlines = [], [], [], []
+    backgrounds = _negative_images(negatives, config) if negatives else []
+    clutter = backgrounds if config.clutter_copies > 0 else []
     for i, crop in enumerate(crops):
-        views, crop_outlines = _training_features(crop, config, i)
+        views, crop_outlines = _training_features(crop, config, i, clutter)
         first = len(outlines)
         outlines.extend(crop_outlines)
         for v in views:
@@ -378,8 +448,8 @@ def train_aism(
     counts_all = np.bincount(labels, minlength=k)
 
     weights = np.ones(k)
-    if negatives:
-        neg = _negative_descriptors(negatives, config)
+    if backgrounds:
+        neg = _negative_descriptors(backgrounds, config)
         if neg.shape[0] > 0:
             neg_labels, _ = nearest_centres(jnp.asarray(neg), centres)
             neg_counts = np.bincount(np.asarray(neg_labels), minlength=k)

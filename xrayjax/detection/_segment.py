@@ -16,6 +16,16 @@ def background_level(gray: np.ndarray) -> float:
     return float(np.median(ring))
 
 
+def flat_background(gray: np.ndarray, valid: np.ndarray | None = None) -> bool:
+    """Whether a crop's outer ring (two pixels wide, the `valid` pixels of it) is flat: at
+    least 90% of it within 20 gray levels of its median (`gray` blurred or not)."""
+    valid = np.ones(gray.shape, bool) if valid is None else valid
+    rings = [(gray[:2], valid[:2]), (gray[-2:], valid[-2:])]
+    rings += [(gray[:, :2], valid[:, :2]), (gray[:, -2:], valid[:, -2:])]
+    ring = np.concatenate([g[v] for g, v in rings]).astype(np.float64)
+    return ring.size > 0 and bool(np.mean(np.abs(ring - np.median(ring)) < 20) >= 0.9)
+
+
 def segment_object(crop: Any, min_fraction: float = 0.15) -> np.ndarray:
     """Mask of the object in a training crop: the dark object against a bright background.
 
@@ -52,15 +62,7 @@ def segment_object(crop: Any, min_fraction: float = 0.15) -> np.ndarray:
         outside = np.isin(lab, border)
         outside = cv2.dilate(outside.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
     valid = ~outside
-    ring = np.concatenate(
-        [blur[:2].ravel(), blur[-2:].ravel(), blur[:, :2].ravel(), blur[:, -2:].ravel()]
-    )
-    ring = ring[
-        np.concatenate(
-            [valid[:2].ravel(), valid[-2:].ravel(), valid[:, :2].ravel(), valid[:, -2:].ravel()]
-        )
-    ]
-    if ring.size == 0 or np.mean(np.abs(ring - np.median(ring)) < 20) < 0.9:
+    if not flat_background(blur, valid):
         return valid
     values = blur[valid]
     if values.size < 16:
