@@ -1,6 +1,7 @@
 """`xrayjax detect`: an upright-trained model boxes a turned object with
 `--rotation-voting`; `--min-support` keeps only well-supported detections; a model trained
-with `--optical-density` finds its object behind an absorber."""
+with `--optical-density` finds its object behind an absorber; `train --clutter-copies` adds
+views of flat-background crops over the `--scenes`' background."""
 
 import json
 
@@ -9,6 +10,7 @@ import numpy as np
 import pytest
 
 from xrayjax.cli import main
+from xrayjax.data import write_ground_truth
 from xrayjax.detection import TrainConfig, load, save, train_aism
 from xrayjax.evaluation import iou
 
@@ -95,3 +97,38 @@ def test_optical_density_model_from_the_train_command(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert len(out["boxes"]) >= 1
     assert float(iou(np.array(out["boxes"][0]), truth)) > 0.6
+
+
+def test_train_clutter_copies_over_the_scenes_background(tmp_path, capsys):
+    crops = tmp_path / "crops"
+    crops.mkdir()
+    cv2.imwrite(str(crops / "obj_0001.png"), _elongated_crop(3))
+    # A GDXray-style series: one cluttered image whose ground-truth box holds another object.
+    series = tmp_path / "X0001"
+    series.mkdir()
+    rng = np.random.default_rng(4)
+    scene = np.full((300, 420), 215, np.uint8)
+    for _ in range(150):
+        x, y = int(rng.integers(0, 420)), int(rng.integers(0, 300))
+        cv2.circle(scene, (x, y), int(rng.integers(4, 14)), int(rng.integers(60, 200)), -1)
+    # The box is cut tightly from clutter (its border is not flat).
+    scene[10:61, 10:91] = cv2.resize(rng.integers(40, 200, (6, 9)).astype(np.uint8), (81, 51))
+    cv2.imwrite(str(series / "X0001_0001.png"), scene)
+    write_ground_truth(series / "ground_truth.txt", {1: np.array([[10.0, 10.0, 90.0, 60.0]])})
+    train = ["train", "--object", "thing", str(crops), "--rotations", "0", "--no-flip"]
+    train += ["--codebook-size", "100", "--scenes", str(series)]
+    plain, copied = tmp_path / "plain.npz", tmp_path / "copied.npz"
+    assert main([*train, "--out", str(plain)]) == 0
+    assert main([*train, "--out", str(copied), "--clutter-copies", "3"]) == 0
+    capsys.readouterr()
+    # The flat crop gives 1 + 3 views; the box cut from the scene one (no flat background).
+    assert load(plain).n_views == 2 and load(copied).n_views == 2 + 3
+    assert load(copied).config.clutter_copies == 3
+    with pytest.raises(ValueError, match="--clutter-copies: .* no --scenes"):
+        main(
+            ["train", "--object", "thing", str(crops), "--out", str(plain), "--clutter-copies", "1"]
+        )
+    for bad in ("-1", "two"):
+        with pytest.raises(SystemExit):
+            main([*train, "--out", str(plain), "--clutter-copies", bad])
+        assert "--clutter-copies: expected an integer >= 0" in capsys.readouterr().err

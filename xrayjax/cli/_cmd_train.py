@@ -8,6 +8,16 @@ HELP = "train an AISM detector from folders of training crops (and GDXray series
 _IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 
 
+def _at_least_zero(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return value
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "crops", nargs="+", metavar="CROPS_DIR", help="folders of crops, one object each"
@@ -32,6 +42,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="SIFT on the optical density -ln(I) instead of the gray levels (objects over "
         "clutter keep their edges; stored in the model, used by detect)",
+    )
+    parser.add_argument(
+        "--clutter-copies",
+        type=_at_least_zero,
+        default=0,
+        metavar="N",
+        help="also train on N copies of every view of a flat-background crop superposed on "
+        "the --scenes' background (transmissions multiply); default 0",
     )
     parser.add_argument("--codebook-size", type=int, default=2000)
     parser.add_argument("--every", type=int, default=1, help="use every n-th crop of each folder")
@@ -89,12 +107,18 @@ def run(args: argparse.Namespace) -> int:
             negatives.append((image, background))
     if not crops:
         raise ValueError("no training crop found")
+    if args.clutter_copies > 0 and not negatives:
+        raise ValueError(
+            "--clutter-copies: the copies are drawn over the background of the --scenes "
+            "images, but no --scenes were given"
+        )
     config = TrainConfig(
         root=not args.sift,
         optical_density=args.optical_density,
         rotations=tuple(args.rotations) or (0.0,),
         flip=args.flip,
         codebook_size=args.codebook_size,
+        clutter_copies=args.clutter_copies,
     )
     bar = tqdm(total=len(crops), desc=f"training {args.object}", unit="crop")
 
