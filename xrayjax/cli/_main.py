@@ -15,7 +15,9 @@ from collections.abc import Sequence
 def _subcommand_modules():
     package = importlib.import_module("xrayjax.cli")
     names = sorted(
-        info.name for info in pkgutil.iter_modules(package.__path__) if info.name.startswith("_cmd_")
+        info.name
+        for info in pkgutil.iter_modules(package.__path__)
+        if info.name.startswith("_cmd_")
     )
     return [importlib.import_module(f"xrayjax.cli.{name}") for name in names]
 
