@@ -27,7 +27,7 @@ Protocols (every score is on data the scored model did not see):
 Score threshold, per fold model: a false-alarm-rate calibration (`threshold_from_negatives`)
 on the fold's calibration scene (its pistol ignored for the handgun models; with one image
 the threshold lies just above its strongest false alarms), at `FALSE_ALARMS_PER_IMAGE`.
-Every kept detection also needs `MIN_SUPPORT` distinct supporting keypoints
+Every kept detection also needs `MIN_SUPPORT[object]` distinct supporting keypoints
 (`DetectConfig.min_support`), and the handgun models take SIFT features of the optical
 density (`HANDGUN_OPTICAL_DENSITY`). These and the razor blade's voting were chosen on
 development composites in the folds (seeds 2-4: other places, sizes and crops drawn than
@@ -38,9 +38,9 @@ development split. The aim's operating point (at most one false alarm per image)
 reported beside the tables: the same calibration at `AIM_FALSE_ALARMS_PER_IMAGE`.
 
 Voting (`VOTING`, chosen on the development composites): rotation-aware
-(`DetectConfig.rotation_voting`) for both objects. The other (scale-only) voting is scored
-too and listed after the tables: for the razor blade with the same model,
-for the handguns with models whose pistol crops also have 45-degree copies
+(`DetectConfig.rotation_voting`) for the handguns, scale-only for the razor blade. The
+other voting is scored too and listed after the tables: for the razor blade with the same
+model, for the handguns (scale-only) with models whose pistol crops also have 45-degree copies
 (`PISTOL_CROP_ANGLES`, the recipe that suited scale-only voting). The handguns'
 rotation-aware boxes are moved part of the way towards the extent of each detection's
 supporting keypoints (`DetectConfig.keypoint_box_weight`, `HANDGUN_KEYPOINT_BOX`, chosen on
@@ -87,9 +87,9 @@ FALSE_ALARMS_PER_IMAGE = 0.2
 AIM_FALSE_ALARMS_PER_IMAGE = 1.0
 DEV_SEED = 2
 # Voting of each object's tables, chosen on the development composites (the other voting
-# is listed after the tables): rotation-aware for both (for the razor blade, in the folds
-# with `MIN_SUPPORT`; before the folds, without it, scale-only voting had scored higher).
-VOTING = {"handgun": "rotation", "razor": "rotation"}
+# is listed after the tables): rotation-aware for the handguns, scale-only for the razor
+# blade (in the folds with `MIN_SUPPORT`).
+VOTING = {"handgun": "rotation", "razor": "scale"}
 # In-plane rotations (degrees) of the pistol crops cut from the scenes, per voting. The
 # 45-degree copies (on an edge-replicated canvas, whose whole area the training then takes
 # for the object) helped scale-only voting; with rotation-aware voting their outlines give
@@ -99,11 +99,11 @@ PISTOL_CROP_ANGLES = {"rotation": (0.0,), "scale": (0.0, 45.0)}
 # supporting keypoints (`DetectConfig.keypoint_box_weight`; chosen on the development
 # composites: same F1 at a_o > 0.3, higher at a_o > 0.5 than the mean box alone).
 HANDGUN_KEYPOINT_BOX = 0.35
-# Every model: a kept detection needs this many distinct supporting keypoints
-# (`DetectConfig.min_support`; chosen on the development composites in the folds, seeds
-# 2-4: without it, the folds' unseen bags give many false alarms of one to three
-# keypoints that outscore weak true detections).
-MIN_SUPPORT = 4
+# Per object, a kept detection needs this many distinct supporting keypoints
+# (`DetectConfig.min_support`, applied before the merge; chosen on the development
+# composites in the folds, seeds 2-4: without it, the folds' unseen bags give many false
+# alarms of one to three keypoints that outscore, and absorb, weak true detections).
+MIN_SUPPORT = {"handgun": 6, "razor": 5}
 # Handgun models: SIFT on the optical density (`TrainConfig.optical_density`; chosen on the
 # development composites in the folds: a gun over clutter keeps its edges). Not for the
 # razor blade, whose faint blade loses its keypoints there.
@@ -246,18 +246,16 @@ def main(argv=None) -> int:
         optical_density=HANDGUN_OPTICAL_DENSITY,
     )
     variants = {
-        "rotation": DetectConfig(rotation_voting=True, min_support=MIN_SUPPORT),
-        "scale": DetectConfig(rotation_voting=False, min_support=MIN_SUPPORT),
+        "rotation": DetectConfig(rotation_voting=True),
+        "scale": DetectConfig(rotation_voting=False),
     }
     configs = {
-        "handgun": {
-            **variants,
-            "rotation": dataclasses.replace(
-                variants["rotation"], keypoint_box_weight=HANDGUN_KEYPOINT_BOX
-            ),
-        },
-        "razor": variants,
+        obj: {v: dataclasses.replace(c, min_support=k) for v, c in variants.items()}
+        for obj, k in MIN_SUPPORT.items()
     }
+    configs["handgun"]["rotation"] = dataclasses.replace(
+        configs["handgun"]["rotation"], keypoint_box_weight=HANDGUN_KEYPOINT_BOX
+    )
     other = {"rotation": "scale", "scale": "rotation"}
     report: dict = {
         "seed": args.seed,
@@ -516,7 +514,8 @@ def main(argv=None) -> int:
         f"pistols), {VOTING['razor']} for the razor blade (`rotation`: rotation-aware, "
         "`scale`: scale only); the handguns' rotation-aware boxes moved "
         f"{HANDGUN_KEYPOINT_BOX:g} of the way towards their supporting keypoints' extent "
-        f"(`keypoint_box_weight`); every detection supported by at least {MIN_SUPPORT} "
+        "(`keypoint_box_weight`); every detection supported by at least "
+        f"{MIN_SUPPORT['handgun']} (handguns) or {MIN_SUPPORT['razor']} (razor blade) "
         "distinct keypoints (`min_support`); the handgun models' SIFT features "
         f"{'of the optical density' if HANDGUN_OPTICAL_DENSITY else 'of the gray levels'} "
         "(`optical_density`). "
