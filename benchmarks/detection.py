@@ -3,7 +3,8 @@
 Side by side in one run: OpenCV SIFT alone on the full image (the baseline), the whole
 `detect` (which works at its fixed pixel scale) with rotation-aware and with scale-only
 voting, and the voting stage of each: `cast_votes` (vmapped, jitted) against the
-plain-Python reference `cast_votes_loop` on the same matches.
+plain-Python reference `cast_votes_loop` on the same matches; then `detect` with the
+settings of the GDXray handgun protocol (optical-density model, support floor).
 Uses GDXray B0044_0001 and a model trained on B0049 crops when `XRAYJAX_GDXRAY` is set;
 otherwise a procedurally drawn scene of the same size and a model of its object.
 
@@ -128,6 +129,21 @@ def main() -> None:
             f"voting, Python loop reference  median {t_loop * 1e3:9.1f} ms  "
             f"ratio {t_loop / t_vmap:7.1f}x vmap"
         )
+
+    # The settings of the GDXray handgun protocol (paper_repro/aism_gdxray.py): SIFT on the
+    # optical density, rotation-aware voting, a support floor of 6 keypoints before the
+    # merge, boxes moved towards the supporting keypoints.
+    od_model = train_aism(
+        crops, TrainConfig(rotations=(0.0, 90.0, 180.0, 270.0), flip=True, optical_density=True)
+    )
+    config = DetectConfig(rotation_voting=True, min_support=6, keypoint_box_weight=0.35)
+    detect(od_model, image, config)  # compile
+    t_detect = _median_time(lambda: detect(od_model, image, config), repeats)
+    print("-- GDXray protocol settings (optical density, rotation-aware, min_support 6)")
+    print(
+        f"detect (whole), fixed scale    median {t_detect * 1e3:9.1f} ms  "
+        f"ratio {t_detect / t_sift:5.2f}x SIFT"
+    )
 
 
 if __name__ == "__main__":

@@ -77,8 +77,9 @@ MIN_SEPARATION_DEG = 60.0
 def train_config(kind: str, small: bool) -> TrainConfig:
     """Training settings (chosen on development bags whose seeds precede the test seeds).
 
-    The razor blade is faint (0.4 mm of steel): a lower SIFT contrast threshold finds
-    keypoints on it.
+    The razor blade is faint (a thin sheet of steel): a lower SIFT contrast threshold finds
+    keypoints on it. The handgun's SIFT features are those of the optical density
+    (`TrainConfig.optical_density`: development F1 0.67 against 0.55 on the gray levels).
     """
     return TrainConfig(
         object_size=None,  # twin renders share the test images' pixel scale
@@ -86,6 +87,7 @@ def train_config(kind: str, small: bool) -> TrainConfig:
         flip=True,
         codebook_size=1500,
         contrast_threshold=0.02 if kind == "razor_blade" else 0.04,
+        optical_density=kind == "handgun",
     )
 
 

@@ -264,3 +264,27 @@ def test_real_patch_density_step_restores_the_scene_gray_over_its_fabric():
         > _density_step(np.array([1.0]), np.array([0.0]), rig)[0]
     )
     assert np.all(_density_step(np.zeros(3), np.ones(3), rig) == 0.0)
+
+
+def _dark_ratio(gray):
+    """Median gray of the segmented object over its crop's background level."""
+    from xrayjax.detection import segment_object
+    from xrayjax.detection._segment import background_level
+
+    return float(np.median(gray[segment_object(gray)])) / background_level(gray)
+
+
+def test_procedural_razor_blade_is_as_dark_as_the_gdxray_blades(gdxray_root):
+    from xrayjax.data import GDXray
+
+    data = GDXray(gdxray_root)
+    real = [_dark_ratio(data.load_image("B0051", k)) for k in data.image_numbers("B0051")[::4]]
+    scene = _threat_alone("razor_blade", (0.0, 0.0, 0.0), (-np.pi / 2, 0.0, 0.0))
+    rig = sim.Rig(binning=4)
+    image = np.asarray(sim.render(scene, rig, 0.0, jax.random.key(0), quantize=True))
+    x1, y1, x2, y2 = np.round(np.asarray(sim.threat_box(scene, rig, 0.0))).astype(int)
+    pad = 10
+    twin = _dark_ratio(image[y1 - pad : y2 + pad, x1 - pad : x2 + pad])
+    # Same measurement on both: the face-on twin blade within the real blades' spread.
+    assert min(real) <= twin <= max(real)
+    assert abs(twin - float(np.median(real))) < 0.06

@@ -190,6 +190,7 @@ def twin_system(kind: str = "handgun", quick: bool = False, verbose: bool = Fals
         flip=True,
         codebook_size=500 if quick else 1500,
         contrast_threshold=0.02 if kind == "razor_blade" else 0.04,
+        optical_density=kind == "handgun",
     )
     negatives = None if quick else _negatives(rig, 2)
     model = train_aism(crops, config, negatives=negatives)

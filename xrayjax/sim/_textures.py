@@ -109,7 +109,11 @@ def handgun_texture(mm_per_texel: float = 0.5):
 def razor_blade_texture(mm_per_texel: float = 0.15):
     """A double-edge safety razor blade (43 x 22 mm) with its central slot and holes.
 
-    Values: 1 for the full 0.4 mm of steel, less on the ground edges.
+    Values: 1 for the full thickness of steel, less on the ground edges. The thickness,
+    0.6 mm, is an effective one: under the rig's single-energy beam it makes a face-on
+    blade as dark against its background as the GDXray B0051 blades (median gray over
+    background 0.59 against their 0.60), which a real blade's 0.1 mm would not (a real
+    tube's low-energy photons are absorbed far more).
 
     **Returns:** `(texture, half_size_mm (2,), thickness_mm)`.
     """
@@ -134,7 +138,7 @@ def razor_blade_texture(mm_per_texel: float = 0.15):
     for k in range(4):
         _polyline(c, [(5 + 2.2 * k, 4), (6 + 2.2 * k, 7)], 0.25, 0.85, r, mode="mul")
     tex = _finish(c, shape)
-    return tex, np.array([w / 2, h / 2]), 0.4
+    return tex, np.array([w / 2, h / 2]), 0.6
 
 
 def _smooth_noise(rng, shape, sigma):

@@ -50,7 +50,8 @@ def procedural_threat(
 
     **Arguments:**
 
-    - `kind`: "handgun" (28 mm plate, 196 x 138 mm) or "razor_blade" (0.4 mm, 43 x 22 mm).
+    - `kind`: "handgun" (28 mm plate, 196 x 138 mm) or "razor_blade" (0.6 mm effective
+      thickness, see `razor_blade_texture`; 43 x 22 mm).
     - `center`, `angles`: pose (the default angles show it upright and face-on at gamma = 0).
     - `samples`: texture samples along each chord.
     - `relief`: for the handgun, solid steel of varying thickness (slide, barrel, frame,
