@@ -34,7 +34,7 @@ SCAN_TILTS_DEG = (-20.0, -10.0, 0.0, 10.0, 20.0)
 # development bags): training bags with the handgun in clutter (seeds from 5001), threat-free
 # bags as negatives (seeds from 1001).
 DETECT = DetectConfig(threshold=0.0, scale_range=(0.75, 1.35), bandwidth=0.08, match_distance=0.5)
-SCORE_THRESHOLD = {"handgun": 0.95, "razor_blade": 0.75}
+SCORE_THRESHOLD = {"handgun": 3.95, "razor_blade": 0.0}
 TRAIN_SEEDS = {"handgun": 5000, "razor_blade": 6000}
 N_TRAIN_BAGS = {"handgun": 4, "razor_blade": 0}
 NEGATIVE_SEED = 1000
