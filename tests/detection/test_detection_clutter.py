@@ -3,10 +3,10 @@ closed form, the views it adds, and what it changes for an object seen over clut
 
 from dataclasses import replace
 
-import cv2
 import numpy as np
 import pytest
 from test_detection_aism import textured_object
+from test_detection_threshold import blobs
 
 from xrayjax.detection import DetectConfig, TrainConfig, train_aism
 from xrayjax.detection._detect import match_codebook
@@ -14,16 +14,8 @@ from xrayjax.detection._model import _over_clutter
 
 
 def clutter(seed, shape=(420, 520), n=260):
-    """A bag-like clutter image: overlapping dark and bright blobs and bars."""
-    rng = np.random.default_rng(seed)
-    img = np.full(shape, 215, np.uint8)
-    for _ in range(n):
-        x, y = int(rng.integers(0, shape[1])), int(rng.integers(0, shape[0]))
-        if rng.uniform() < 0.5:
-            cv2.circle(img, (x, y), int(rng.integers(4, 16)), int(rng.integers(60, 200)), -1)
-        else:
-            cv2.rectangle(img, (x, y), (x + 18, y + 7), int(rng.integers(60, 200)), -1)
-    return cv2.GaussianBlur(img, (3, 3), 0.8)
+    """A bag-like clutter image: many overlapping dark and bright blobs and bars."""
+    return blobs(seed, shape, n)
 
 
 def test_over_clutter_is_the_product_of_transmissions():
@@ -95,7 +87,7 @@ def test_clutter_copies_let_the_object_over_clutter_match_the_codebook():
         on &= (f.positions[:, 1] > y1) & (f.positions[:, 1] < y2)
         feat, _, _ = match_codebook(model, f.descriptors[on], config)
         fractions.append(np.unique(feat).size / on.sum())
-    assert fractions[1] > fractions[0] + 0.2  # measured: 0.27 and 0.63
+    assert fractions[1] > fractions[0] + 0.2  # measured: 0.19 and 0.47
 
 
 @pytest.mark.parametrize("bad", [-1, True])
