@@ -30,11 +30,14 @@ REFERENCE_GAMMAS = tuple(float(g) for g in (*range(0, 90, 10), *range(180, 270, 
 # Stage scans of the threat alone for the transition model: 10 degree steps at these tilts.
 SCAN_STEP_DEG = 10.0
 SCAN_TILTS_DEG = (-20.0, -10.0, 0.0, 10.0, 20.0)
-# Settings, training recipe and score thresholds of paper_repro/aism_twin.py (chosen there on
-# development bags): training bags with the handgun in clutter (seeds from 5001), threat-free
-# bags as negatives (seeds from 1001).
+# Settings and training recipe of paper_repro/aism_twin.py (chosen there on development
+# bags): training bags with the handgun in clutter (seeds from 5001), threat-free bags as
+# negatives (seeds from 1001). The score thresholds were chosen on the development bags of
+# paper_repro/active_twin.py (F1 of the Q-active inspection with validation; handgun among
+# 2, 3 and 3.95, the single-view choice of aism_twin; razor blade among 0, 0.5, 0.75, 1
+# and 1.5): an inspection looks at several views, so it can afford a stricter threshold.
 DETECT = DetectConfig(threshold=0.0, scale_range=(0.75, 1.35), bandwidth=0.08, match_distance=0.5)
-SCORE_THRESHOLD = {"handgun": 3.95, "razor_blade": 0.0}
+SCORE_THRESHOLD = {"handgun": 2.0, "razor_blade": 1.0}
 TRAIN_SEEDS = {"handgun": 5000, "razor_blade": 6000}
 N_TRAIN_BAGS = {"handgun": 4, "razor_blade": 0}
 NEGATIVE_SEED = 1000
