@@ -35,7 +35,7 @@ SCAN_TILTS_DEG = (-20.0, -10.0, 0.0, 10.0, 20.0)
 # negatives (seeds from 1001). The score thresholds were chosen on the development bags of
 # paper_repro/active_twin.py (F1 of the Q-active inspection with validation; handgun among
 # 2, 3 and 3.95, the single-view choice of aism_twin; razor blade among 0, 0.5, 0.75, 1
-# and 1.5): an inspection looks at several views, so it can afford a stricter threshold.
+# and 1.5): the single-view choice need not suit an inspection over several views.
 DETECT = DetectConfig(threshold=0.0, scale_range=(0.75, 1.35), bandwidth=0.08, match_distance=0.5)
 SCORE_THRESHOLD = {"handgun": 2.0, "razor_blade": 1.0}
 TRAIN_SEEDS = {"handgun": 5000, "razor_blade": 6000}
