@@ -73,7 +73,7 @@ from xrayjax.detection import (
     threshold_from_negatives,
     train_aism,
 )
-from xrayjax.detection._segment import background_level, segment_object
+from xrayjax.detection._segment import object_transmission, segment_object
 from xrayjax.evaluation import evaluate, format_table, iou_matrix
 
 THETAS = (0.3, 0.4, 0.5)
@@ -125,10 +125,7 @@ def composite(bag: np.ndarray, crop: np.ndarray, size: float, rng: np.random.Gen
         cv2.resize(mask.astype(np.uint8), (c.shape[1], c.shape[0]), interpolation=cv2.INTER_NEAREST)
         > 0
     )
-    t = np.clip(c.astype(np.float64) / max(background_level(c), 1.0), 0, 1)
-    # Outside the segmented object (and a margin) the crop is background: transmission 1.
-    near = cv2.dilate(m.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
-    t = np.where(near, t, 1.0)
+    t = object_transmission(c, m)
     h, w = bag.shape
     ch, cw = t.shape
     if ch >= h or cw >= w:

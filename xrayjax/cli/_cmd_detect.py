@@ -2,18 +2,10 @@
 
 import argparse
 
+from ._args import int_at_least
+
 NAME = "detect"
 HELP = "detect the trained object in an image; prints {'boxes': ..., 'scores': ...} as JSON"
-
-
-def _at_least_one(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
-    return value
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,7 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--min-support",
-        type=_at_least_one,
+        type=int_at_least(1),
         default=None,
         metavar="N",
         help="keep only detections supported by at least N distinct keypoints (default 1)",

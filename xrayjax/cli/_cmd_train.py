@@ -2,20 +2,12 @@
 
 import argparse
 
+from ._args import int_at_least
+
 NAME = "train"
 HELP = "train an AISM detector from folders of training crops (and GDXray series' ground truth)"
 
 _IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
-
-
-def _at_least_zero(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return value
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,7 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--clutter-copies",
-        type=_at_least_zero,
+        type=int_at_least(0),
         default=0,
         metavar="N",
         help="also train on N copies of every view of a flat-background crop superposed on "

@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._checks import check_count
 from ._features import Features
 from ._image import shrink_to, to_gray8
 from ._kmeans import squared_distances
@@ -225,12 +226,7 @@ def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) 
     `Detections` (boxes, scores, scales, support, votes, features), strongest first;
     K = 0 when nothing passes (also for an image without keypoints).
     """
-    if isinstance(config.min_support, bool) or not (
-        isinstance(config.min_support, (int, np.integer)) and config.min_support >= 1
-    ):
-        raise ValueError(
-            f"config.min_support: expected an integer >= 1, got {config.min_support!r}"
-        )
+    check_count(config.min_support, "config.min_support", 1)
     if not 0.0 <= config.keypoint_box_weight <= 1.0:
         raise ValueError(
             f"config.keypoint_box_weight: expected a value in [0, 1], got "

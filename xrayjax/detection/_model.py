@@ -14,10 +14,11 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
+from ._checks import check_count
 from ._features import Features, sift
 from ._image import optical_density8, shrink_to, to_gray8
 from ._kmeans import kmeans, nearest_centres
-from ._segment import background_level, flat_background, segment_object
+from ._segment import flat_background, object_transmission, segment_object
 
 FORMAT_NAME = "xrayjax-aism"
 FORMAT_VERSION = 2
@@ -211,20 +212,17 @@ class _View(NamedTuple):
 
 
 def _over_clutter(
-    view: np.ndarray,
+    t: np.ndarray,
     mask: np.ndarray,
     clutter: Sequence[tuple[np.ndarray, np.ndarray]],
     rng: np.random.Generator,
     tries: int = 20,
 ) -> np.ndarray | None:
-    """The view superposed on a random background patch of one of the `clutter` images
-    (`(gray, background mask)`): the view's transmission (gray / its background level, 1
-    away from the object) times the patch's gray levels. The patch must lie on background
-    under at least 90% of the object; `None` when no try finds one."""
-    t = np.clip(view.astype(np.float64) / max(background_level(view), 1.0), 0.0, 1.0)
-    near = cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
-    t = np.where(near, t, 1.0)
-    h, w = view.shape
+    """A view of transmission `t` (`object_transmission`) superposed on a random
+    background patch of one of the `clutter` images (`(gray, background mask)`): `t` times
+    the patch's gray levels. The patch must lie on background under at least 90% of the
+    object `mask`; `None` when no try finds one."""
+    h, w = t.shape
     for _ in range(tries):
         gray, bg = clutter[int(rng.integers(len(clutter)))]
         if gray.shape[0] < h or gray.shape[1] < w:
@@ -278,7 +276,10 @@ def _training_features(
         grow = max(3, int(0.04 * obj)) | 1
         near = cv2.dilate(m.astype(np.uint8), np.ones((grow, grow), np.uint8)) > 0
         centre = affine[:, :2] @ centres[base] + affine[:, 2]
-        shown = [g] + [_over_clutter(g, m, clutter, rng) for _ in range(copies)]
+        shown = [g]
+        if copies:
+            t = object_transmission(g, m)
+            shown += [_over_clutter(t, m, clutter, rng) for _ in range(copies)]
         for image in shown:
             if image is None:
                 continue
@@ -385,10 +386,8 @@ def train_aism(
     """
     if len(crops) == 0:
         raise ValueError("crops: expected at least one training crop")
-    copies = config.clutter_copies
-    if isinstance(copies, bool) or not (isinstance(copies, (int, np.integer)) and copies >= 0):
-        raise ValueError(f"config.clutter_copies: expected an integer >= 0, got {copies!r}")
-    if copies > 0 and not negatives:
+    check_count(config.clutter_copies, "config.clutter_copies", 0)
+    if config.clutter_copies > 0 and not negatives:
         raise ValueError(
             "config.clutter_copies: the copies are drawn over the negatives' background, "
             "but no negatives were given"

@@ -26,6 +26,15 @@ def flat_background(gray: np.ndarray, valid: np.ndarray | None = None) -> bool:
     return ring.size > 0 and bool(np.mean(np.abs(ring - np.median(ring)) < 20) >= 0.9)
 
 
+def object_transmission(gray: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Transmission of a crop's object, for X-ray compositing: gray / the crop's
+    background level, clipped to [0, 1], and 1 away from the object (beyond a 3-pixel
+    margin around `mask`), where the crop is background."""
+    t = np.clip(gray.astype(np.float64) / max(background_level(gray), 1.0), 0.0, 1.0)
+    near = cv2.dilate(np.asarray(mask).astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+    return np.where(near, t, 1.0)
+
+
 def segment_object(crop: Any, min_fraction: float = 0.15) -> np.ndarray:
     """Mask of the object in a training crop: the dark object against a bright background.
 
