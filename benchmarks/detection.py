@@ -4,8 +4,9 @@ Side by side in one run: OpenCV SIFT alone on the full image (the baseline), the
 `detect` (which works at its fixed pixel scale) with rotation-aware and with scale-only
 voting, and the voting stage of each: `cast_votes` (vmapped, jitted) against the
 plain-Python reference `cast_votes_loop` on the same matches; then `detect` with the
-settings of the GDXray handgun protocol (optical-density model, support floor).
-Uses GDXray B0044_0001 and a model trained on B0049 crops when `XRAYJAX_GDXRAY` is set;
+settings of the GDXray handgun protocol (optical-density model, support floor) and of its
+razor-blade protocol (working image enlarged twice). Uses GDXray B0044_0001 and models
+trained on B0049 (handgun) and B0051 (razor blade) crops when `XRAYJAX_GDXRAY` is set;
 otherwise a procedurally drawn scene of the same size and a model of its object.
 
 Run: `python benchmarks/detection.py [--small]`.
@@ -29,8 +30,8 @@ from xrayjax.detection import (
     cast_votes_loop,
     detect,
     match_codebook,
-    shrink_to,
     train_aism,
+    working_image,
 )
 
 
@@ -78,10 +79,12 @@ def main() -> None:
         data = GDXray(root)
         every = 20 if args.small else 4
         crops = [data.load_image("B0049", k) for k in data.image_numbers("B0049")[::every]]
+        razor_crops = [data.load_image("B0051", k) for k in data.image_numbers("B0051")[::every]]
         image = data.load_image("B0044", 1)
         source = f"GDXray B0044_0001, model from {len(crops)} B0049 crops"
     else:
         crops, image, source = _synthetic(rng)
+        razor_crops = crops
     model = train_aism(crops, TrainConfig(rotations=(0.0, 90.0, 180.0, 270.0), flip=True))
     print(f"image {image.shape[1]}x{image.shape[0]}, {source}; JAX {jax.default_backend()}")
 
@@ -96,7 +99,7 @@ def main() -> None:
         detect(model, image, config)  # compile
         t_detect = _median_time(lambda config=config: detect(model, image, config), repeats)
 
-        small, _ = shrink_to(image, config.max_side)
+        small, _ = working_image(image, config.max_side, config.upscale)
         feats = model.sift(small)
         fi, entries, w = match_codebook(model, feats.descriptors, config)
         dtype = model.occurrence_boxes.dtype
@@ -140,6 +143,26 @@ def main() -> None:
     detect(od_model, image, config)  # compile
     t_detect = _median_time(lambda: detect(od_model, image, config), repeats)
     print("-- GDXray protocol settings (optical density, rotation-aware, min_support 6)")
+    print(
+        f"detect (whole), fixed scale    median {t_detect * 1e3:9.1f} ms  "
+        f"ratio {t_detect / t_sift:5.2f}x SIFT"
+    )
+
+    # The razor-blade settings of the same protocol: the working image enlarged twice, a
+    # model trained at twice the blades' size, scale-only voting, a floor of 9 keypoints.
+    razor_model = train_aism(
+        razor_crops,
+        TrainConfig(
+            rotations=(0.0, 90.0, 180.0, 270.0), flip=True, object_size=160.0, codebook_size=2000
+        ),
+    )
+    config = DetectConfig(upscale=2.0, min_support=9)
+    detect(razor_model, image, config)  # compile
+    t_detect = _median_time(lambda: detect(razor_model, image, config), repeats)
+    print(
+        f"-- GDXray razor-blade settings (upscale 2, scale-only, min_support 9; "
+        f"{len(razor_crops)} crops)"
+    )
     print(
         f"detect (whole), fixed scale    median {t_detect * 1e3:9.1f} ms  "
         f"ratio {t_detect / t_sift:5.2f}x SIFT"

@@ -29,7 +29,8 @@ on the fold's calibration scene (its pistol ignored for the handgun models; with
 the threshold lies just above its strongest false alarms), at `FALSE_ALARMS_PER_IMAGE`.
 Every kept detection also needs `MIN_SUPPORT[object]` distinct supporting keypoints
 (`DetectConfig.min_support`), and the handgun models take SIFT features of the optical
-density (`HANDGUN_OPTICAL_DENSITY`). These and the razor blade's voting were chosen on
+density (`HANDGUN_OPTICAL_DENSITY`), the razor-blade models an enlarged working image
+(`RAZOR_UPSCALE`). These and the razor blade's voting were chosen on
 development composites in the folds (seeds 2-4: other places, sizes and crops drawn than
 the test composites of the default `--seed 1`); the rate, the codebook size, the merging of
 overlapping modes and the handguns' voting before the folds, on `--seed 2` (one model for
@@ -103,7 +104,13 @@ HANDGUN_KEYPOINT_BOX = 0.35
 # (`DetectConfig.min_support`, applied before the merge; chosen on the development
 # composites in the folds, seeds 2-4: without it, the folds' unseen bags give many false
 # alarms of one to three keypoints that outscore, and absorb, weak true detections).
-MIN_SUPPORT = {"handgun": 6, "razor": 5}
+MIN_SUPPORT = {"handgun": 6, "razor": 9}
+# Razor blades (60-100 pixels long in the bags) are detected on a working image enlarged
+# this many times (`DetectConfig.upscale`), by a model trained at this many times their
+# size (`TrainConfig.object_size` 80 -> 160; chosen on the development composites: at
+# their own resolution too few of a blade's keypoints agree on one mode). Not for the
+# handguns, where it did not help.
+RAZOR_UPSCALE = 2.0
 # Handgun models: SIFT on the optical density (`TrainConfig.optical_density`; chosen on the
 # development composites in the folds: a gun over clutter keeps its edges). Not for the
 # razor blade, whose faint blade loses its keypoints there.
@@ -249,6 +256,9 @@ def main(argv=None) -> int:
     configs = {
         obj: {v: dataclasses.replace(c, min_support=k) for v, c in variants.items()}
         for obj, k in MIN_SUPPORT.items()
+    }
+    configs["razor"] = {
+        v: dataclasses.replace(c, upscale=RAZOR_UPSCALE) for v, c in configs["razor"].items()
     }
     configs["handgun"]["rotation"] = dataclasses.replace(
         configs["handgun"]["rotation"], keypoint_box_weight=HANDGUN_KEYPOINT_BOX
@@ -441,7 +451,10 @@ def main(argv=None) -> int:
     # Razor-blade folds (one model per fold; both votings).
     # 2000 words: the larger codebook did not help the razor blade on the development run.
     razor_cfg = dataclasses.replace(
-        train_cfg, object_size=80.0, codebook_size=2000, optical_density=False
+        train_cfg,
+        object_size=80.0 * RAZOR_UPSCALE,
+        codebook_size=2000,
+        optical_density=False,
     )
     razor = {}
     for b in bags:
@@ -515,7 +528,8 @@ def main(argv=None) -> int:
         f"{MIN_SUPPORT['handgun']} (handguns) or {MIN_SUPPORT['razor']} (razor blade) "
         "distinct keypoints (`min_support`); the handgun models' SIFT features "
         f"{'of the optical density' if HANDGUN_OPTICAL_DENSITY else 'of the gray levels'} "
-        "(`optical_density`). "
+        "(`optical_density`); the razor blade detected on a working image enlarged "
+        f"{RAZOR_UPSCALE:g} times (`upscale`) by models trained at that many times its size. "
         "One fold per bag scene: its composites and its pistol are scored by models that never "
         "saw that scene. Score threshold of each fold's model from its false alarms on the "
         "fold's calibration scene (not one of its training negatives), at "

@@ -1,7 +1,8 @@
 """`xrayjax detect`: an upright-trained model boxes a turned object with
 `--rotation-voting`; `--min-support` keeps only well-supported detections; a model trained
 with `--optical-density` finds its object behind an absorber; `train --clutter-copies` adds
-views of flat-background crops over the `--scenes`' background."""
+views of flat-background crops over the `--scenes`' background; a model trained with
+`--object-size` finds a small object with `detect --upscale`."""
 
 import json
 
@@ -132,3 +133,37 @@ def test_train_clutter_copies_over_the_scenes_background(tmp_path, capsys):
         with pytest.raises(SystemExit):
             main([*train, "--out", str(plain), "--clutter-copies", bad])
         assert "--clutter-copies: expected an integer >= 0" in capsys.readouterr().err
+
+
+def test_upscale_finds_a_small_object_trained_at_a_larger_size(tmp_path, capsys):
+    crops = tmp_path / "crops"
+    crops.mkdir()
+    crop = _elongated_crop(4)
+    cv2.imwrite(str(crops / "obj_0001.png"), crop)
+    path = tmp_path / "model.npz"
+    train = ["train", "--object", "thing", str(crops), "--out", str(path), "--rotations", "0"]
+    assert main([*train, "--codebook-size", "120", "--object-size", "160"]) == 0
+    capsys.readouterr()
+    assert load(path).object_size == pytest.approx(160.0, rel=0.02)
+    # The object (280 pixels long in the crop) at a quarter size: 70 pixels, 140 at 2x.
+    small = cv2.resize(crop, None, fx=0.25, fy=0.25, interpolation=cv2.INTER_AREA)
+    scene = np.full((150, 200), 225, np.uint8)
+    scene[50 : 50 + small.shape[0], 60 : 60 + small.shape[1]] = small
+    ys, xs = np.nonzero(scene < 150)
+    truth = np.array([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1], float)
+    image = str(tmp_path / "scene.png")
+    cv2.imwrite(image, scene)
+    detect = ["detect", image, "--model", str(path), "--threshold", "0.5"]
+    assert main([*detect, "--upscale", "2"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["boxes"]) >= 1
+    assert float(iou(np.array(out["boxes"][0]), truth)) > 0.5
+    assert max(out["boxes"][0]) <= 200  # in the scene's own pixels
+    for bad in ("0.5", "two", "nan"):
+        with pytest.raises(SystemExit):
+            main([*detect, "--upscale", bad])
+        assert "--upscale: expected a number >= 1" in capsys.readouterr().err
+    for bad in ("0", "-3", "big"):
+        with pytest.raises(SystemExit):
+            main([*train, "--object-size", bad])
+        assert "--object-size: expected a number > 0" in capsys.readouterr().err

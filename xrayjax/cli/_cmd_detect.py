@@ -2,7 +2,7 @@
 
 import argparse
 
-from ._args import int_at_least
+from ._args import float_at_least, int_at_least
 
 NAME = "detect"
 HELP = "detect the trained object in an image; prints {'boxes': ..., 'scores': ...} as JSON"
@@ -17,6 +17,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threshold", type=float, default=None, help="score threshold")
     parser.add_argument(
         "--max-side", type=int, default=None, help="working image size (longer side)"
+    )
+    parser.add_argument(
+        "--upscale",
+        type=float_at_least(1.0),
+        default=None,
+        metavar="F",
+        help="enlarge the working image by F >= 1 (small objects; train the model with "
+        "--object-size times F); default 1",
     )
     parser.add_argument(
         "--min-support",
@@ -61,6 +69,8 @@ def run(args: argparse.Namespace) -> int:
         changes["threshold"] = args.threshold
     if args.max_side is not None:
         changes["max_side"] = args.max_side
+    if args.upscale is not None:
+        changes["upscale"] = args.upscale
     if args.rotation_voting:
         changes["rotation_voting"] = True
     if args.min_support is not None:

@@ -2,7 +2,7 @@
 
 import argparse
 
-from ._args import int_at_least
+from ._args import float_at_least, int_at_least
 
 NAME = "train"
 HELP = "train an AISM detector from folders of training crops (and GDXray series' ground truth)"
@@ -43,6 +43,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="also train on N copies of every view of a flat-background crop superposed on "
         "the --scenes' background (transmissions multiply); default 0",
     )
+    parser.add_argument(
+        "--object-size",
+        type=float_at_least(0.0, strict=True),
+        default=None,
+        metavar="PIXELS",
+        help="each crop is resized so that its object's longer side is this many pixels "
+        "(the model's pixel scale; default that of TrainConfig, 200)",
+    )
     parser.add_argument("--codebook-size", type=int, default=2000)
     parser.add_argument("--every", type=int, default=1, help="use every n-th crop of each folder")
 
@@ -62,6 +70,7 @@ def _images_in(folder):
 
 
 def run(args: argparse.Namespace) -> int:
+    import dataclasses
     import json
     import pathlib
 
@@ -112,6 +121,8 @@ def run(args: argparse.Namespace) -> int:
         codebook_size=args.codebook_size,
         clutter_copies=args.clutter_copies,
     )
+    if args.object_size is not None:
+        config = dataclasses.replace(config, object_size=args.object_size)
     bar = tqdm(total=len(crops), desc=f"training {args.object}", unit="crop")
 
     def progress(done, total):

@@ -13,6 +13,7 @@ from ._image import (
     optical_density8 as optical_density8,
     shrink_to as shrink_to,
     to_gray8 as to_gray8,
+    working_image as working_image,
 )
 from ._kmeans import KMeansResult as KMeansResult, kmeans as kmeans
 from ._model import (

@@ -10,7 +10,7 @@ import numpy as np
 
 from ._checks import check_count
 from ._features import Features
-from ._image import shrink_to, to_gray8
+from ._image import to_gray8, working_image
 from ._kmeans import squared_distances
 from ._model import AISMModel, turned_extent
 from ._voting import Votes, cast_votes, dominant_box, keypoint_box, mean_shift, strongest_bins
@@ -22,6 +22,10 @@ class DetectConfig:
 
     - `max_side`: images are shrunk so that their longer side is at most this many pixels
       (the fixed working pixel scale; smaller images are used as they are). `None`: never.
+    - `upscale`: after that, the working image is enlarged by this factor (>= 1, bicubic;
+      1, the default: not at all). For small objects, whose few keypoints at the image's
+      own resolution rarely agree on one mode; the model should then be trained at the
+      matching object size (`TrainConfig.object_size` times this factor).
     - `match_distance`: a keypoint matches every codebook entry within this Euclidean
       descriptor distance (unit-norm descriptors), at most `max_matches` nearest ones.
     - `scale_range`: votes for objects outside this range of relative scale
@@ -57,6 +61,7 @@ class DetectConfig:
     """
 
     max_side: int | None = 800
+    upscale: float = 1.0
     match_distance: float = 0.45
     max_matches: int = 4
     scale_range: tuple[float, float] = (0.4, 2.5)
@@ -197,8 +202,8 @@ def _empty(features: Features, dtype) -> Detections:
 def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) -> Detections:
     """Detect the model's object in an image (the AISM's voting and mode search).
 
-    1. The image is brought to the working pixel scale (`config.max_side`) and its SIFT
-       features are computed with the model's settings.
+    1. The image is brought to the working pixel scale (`config.max_side`, then
+       `config.upscale`) and its SIFT features are computed with the model's settings.
     2. Each keypoint matches every codebook entry within `config.match_distance` (weight
        1 / |matches|); each match casts one vote per occurrence of its entry (`cast_votes`,
        vmapped over the matches): object centre, relative scale, box, weight
@@ -233,7 +238,9 @@ def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) 
             f"{config.keypoint_box_weight}"
         )
     gray = to_gray8(image)
-    small, factor = shrink_to(gray, config.max_side)
+    if not (np.isfinite(config.upscale) and config.upscale >= 1.0):
+        raise ValueError(f"config.upscale: expected a finite factor >= 1, got {config.upscale}")
+    small, factor = working_image(gray, config.max_side, config.upscale)
     feats = model.sift(small)
     dtype = model.occurrence_boxes.dtype
     image_feats = feats.transformed(1.0 / factor)

@@ -87,6 +87,27 @@ def shrink_to(image: np.ndarray, max_side: int | None) -> tuple[np.ndarray, floa
     return cv2.resize(image, size, interpolation=cv2.INTER_AREA), factor
 
 
+def working_image(
+    image: np.ndarray, max_side: int | None, upscale: float = 1.0
+) -> tuple[np.ndarray, float]:
+    """The image at the detector's working pixel scale: shrunk by `shrink_to(image,
+    max_side)`, then enlarged by `upscale` (>= 1, bicubic; 1: not at all).
+
+    **Returns:**
+
+    `(resized, factor)` with `factor` = working pixels per original pixel.
+    """
+    if not (np.isfinite(upscale) and upscale >= 1.0):
+        raise ValueError(f"upscale: expected a finite factor >= 1, got {upscale}")
+    small, factor = shrink_to(image, max_side)
+    if upscale == 1.0:
+        return small, factor
+    h, w = small.shape[:2]
+    size = (max(1, round(w * upscale)), max(1, round(h * upscale)))
+    big = cv2.resize(small, size, interpolation=cv2.INTER_CUBIC)
+    return big, factor * size[0] / w
+
+
 def crop_around(image: np.ndarray, box: Any, margin: float = 0.2) -> np.ndarray:
     """The part of `image` inside `box` `(x1, y1, x2, y2)` grown by `margin` of the box's
     size plus 4 pixels on each side, clipped to the image (a training crop around an object).
