@@ -36,7 +36,10 @@ the test composites of the default `--seed 1`); the rate, the codebook size, the
 overlapping modes and the handguns' voting before the folds, on `--seed 2` (one model for
 all bags, their backgrounds its negatives and its calibration images). The pistols have no
 development split. The aim's operating point (at most one false alarm per image) is
-reported beside the tables: the same calibration at `AIM_FALSE_ALARMS_PER_IMAGE`.
+reported beside the tables: both votings of the main model joined (`join_detections`: the
+main voting's detections, then those of the other voting that none of them covers), each
+calibrated the same way at `AIM_FALSE_ALARMS_PER_IMAGE` (chosen on the development
+composites: the two votings miss different revolvers).
 
 Voting (`VOTING`, chosen on the development composites): rotation-aware
 (`DetectConfig.rotation_voting`) for the handguns, scale-only for the razor blade. The
@@ -71,6 +74,7 @@ from xrayjax.detection import (
     Detections,
     TrainConfig,
     detect,
+    join_detections,
     threshold_from_negatives,
     train_aism,
 )
@@ -83,8 +87,8 @@ RESULTS = pathlib.Path(__file__).resolve().parent / "results"
 # Mean false alarms per negative bag image allowed when setting each model's threshold
 # (chosen on the development composites).
 FALSE_ALARMS_PER_IMAGE = 0.2
-# The aim's operating point (at most one false alarm per image): the same calibration at
-# this rate, reported beside the tables.
+# The aim's operating point (at most one false alarm per image): both votings joined, each
+# calibrated the same way at this rate, reported beside the tables.
 AIM_FALSE_ALARMS_PER_IMAGE = 1.0
 DEV_SEED = 2
 # Voting of each object's tables, chosen on the development composites (the other voting
@@ -332,8 +336,8 @@ def main(argv=None) -> int:
 
     def fold_thresholds(models, obj, ignore_pistols):
         """Each fold's thresholds from its calibration scene: per voting at
-        `FALSE_ALARMS_PER_IMAGE` (`[voting][bag]`), and the main voting's at the aim's rate
-        (`[bag]`); also recorded under `obj` for the report."""
+        `FALSE_ALARMS_PER_IMAGE` (`[voting][bag]`), and at the aim's rate the main model's
+        with either voting (`[voting][bag]`); also recorded under `obj` for the report."""
         t = {
             v: {
                 b: calibrated(models[b][v], [calibration_scenes[b]], ignore_pistols, v, obj)
@@ -343,26 +347,49 @@ def main(argv=None) -> int:
         }
         main = VOTING[obj]
         aim = {
-            b: calibrated(
-                models[b][main],
-                [calibration_scenes[b]],
-                ignore_pistols,
-                main,
-                obj,
-                rate=AIM_FALSE_ALARMS_PER_IMAGE,
-            )
-            for b in bags
+            v: {
+                b: calibrated(
+                    models[b][main],
+                    [calibration_scenes[b]],
+                    ignore_pistols,
+                    v,
+                    obj,
+                    rate=AIM_FALSE_ALARMS_PER_IMAGE,
+                )
+                for b in bags
+            }
+            for v in variants
         }
         thresholds_used[obj], other_thresholds[obj] = t[main], t[other[main]]
-        aim_thresholds[obj] = aim
+        aim_thresholds[obj] = {v: aim[v] for v in (main, other[main])}
         return t, aim
+
+    def second_look(models, obj, name, image, dets):
+        """The other voting's detections of the main model on `image` (`dets`: those of
+        `models[name]` by voting, reused where the main model serves both votings)."""
+        main, second = VOTING[obj], other[VOTING[obj]]
+        if models[name][main] is models[name][second]:
+            return dets[second]
+        return detect(models[name][main], image, at_zero(second, obj))
+
+    def joined(main_dets, other_dets, obj, name, t_aim):
+        """The aim's operating point on one image: the main voting's detections at its aim
+        threshold, joined by those of the other voting with the same model at its own
+        (`join_detections`)."""
+        (b1, s1), (b2, s2) = (
+            above([d], t_aim[v][name])[0]
+            for d, v in ((main_dets, VOTING[obj]), (other_dets, other[VOTING[obj]]))
+        )
+        boxes, scores, _ = join_detections(b1, s1, b2, s2, configs[obj][VOTING[obj]].merge_iou)
+        return boxes, scores
 
     def score_composites(models, obj, crops, size_range, drop_pistol, n_draw, prefix, t, t_aim):
         """Test crops composited into the bags in turn, each scored by its bag's fold models
         `models[bag][voting]` with every voting: the tables of the main and the other voting
-        at the fold thresholds `t[voting][bag]`, the main sweep, and the main voting's table
-        at the aim's fold thresholds `t_aim[bag]`. A crop and size for which the bag has no
-        place (`composite`) are drawn again."""
+        at the fold thresholds `t[voting][bag]`, the main sweep, and the table of the main
+        model's two votings joined at the aim's fold thresholds `t_aim[voting][bag]`
+        (`joined`). A crop and size for which the bag has no place (`composite`) are drawn
+        again."""
         main, other_voting = VOTING[obj], other[VOTING[obj]]
         dets = {v: [] for v in variants}
         kept = {"main": [], "other": [], "aim": []}
@@ -378,12 +405,17 @@ def main(argv=None) -> int:
             else:
                 raise RuntimeError(f"no place found in bag {name} for a test crop")
             image, box = placed
+            found = {}
             for v in variants:
-                d = detect(models[name][v], image, at_zero(v, obj))
-                dets[v].append(drop_dont_care(d, pistol) if drop_pistol else (d.boxes, d.scores))
-            kept["main"].append(above(dets[main][-1:], t[main][name])[0])
-            kept["other"].append(above(dets[other_voting][-1:], t[other_voting][name])[0])
-            kept["aim"].append(above(dets[main][-1:], t_aim[name])[0])
+                found[v] = detect(models[name][v], image, at_zero(v, obj))
+            found["second"] = second_look(models, obj, name, image, found)
+            for v, d in found.items():
+                found[v] = drop_dont_care(d, pistol) if drop_pistol else (d.boxes, d.scores)
+            for v in variants:
+                dets[v].append(found[v])
+            kept["main"].append(above([found[main]], t[main][name])[0])
+            kept["other"].append(above([found[other_voting]], t[other_voting][name])[0])
+            kept["aim"].append(joined(found[main], found["second"], obj, name, t_aim))
             gts.append(box[None, :])
             if i < n_draw:
                 draw(figures / f"{prefix}_composite_{i}.png", image, *kept["main"][-1], gts[-1])
@@ -433,12 +465,20 @@ def main(argv=None) -> int:
     aim_kept = []
     for held in bags:
         image, boxes = scenes[held]
+        found = {v: detect(handgun[held][v], image, at_zero(v)) for v in variants}
+        second = second_look(handgun, "handgun", held, image, found)
         for v in variants:
-            d = detect(handgun[held][v], image, at_zero(v))
-            kept[v].append(above([(d.boxes, d.scores)], t_hand[v][held])[0])
-            if v == main_v:
-                raw.append((d.boxes, d.scores))
-                aim_kept.append(above([(d.boxes, d.scores)], t_hand_aim[held])[0])
+            kept[v].append(above([(found[v].boxes, found[v].scores)], t_hand[v][held])[0])
+        raw.append((found[main_v].boxes, found[main_v].scores))
+        aim_kept.append(
+            joined(
+                (found[main_v].boxes, found[main_v].scores),
+                (second.boxes, second.scores),
+                "handgun",
+                held,
+                t_hand_aim,
+            )
+        )
         gts.append(boxes)
         draw(figures / f"pistol_{held}.png", image, *kept[main_v][-1], boxes)
     report["calibration_scenes"] = calibration_scenes
@@ -551,10 +591,16 @@ def main(argv=None) -> int:
         format_table(other_tables),
         "False alarms per image: " + fp_line(other_tables) + ".",
         "",
-        f"At the aim's operating point (at most one false alarm per image): the main voting "
-        f"with each threshold calibrated the same way at {AIM_FALSE_ALARMS_PER_IMAGE:g} false "
-        f"alarm per negative image (thresholds of the folds {'/'.join(bags)}: "
-        + threshold_line(aim_thresholds)
+        "At the aim's operating point (at most one false alarm per image): the main voting's "
+        "detections joined by those of the other voting with the same model (the main "
+        "table's) that none of them covers (`join_detections`), each voting's threshold "
+        f"calibrated the same way at {AIM_FALSE_ALARMS_PER_IMAGE:g} false alarm per negative "
+        f"image (thresholds of the folds {'/'.join(bags)}: "
+        + "; ".join(
+            f"{obj} {v} " + "/".join(f"{x:.2f}" for x in ts.values())
+            for obj, per_voting in aim_thresholds.items()
+            for v, ts in per_voting.items()
+        )
         + "):",
         "",
         format_table(aim_tables),

@@ -5,6 +5,7 @@ from ._detect import (
     DetectConfig as DetectConfig,
     Detections as Detections,
     detect as detect,
+    join_detections as join_detections,
     match_codebook as match_codebook,
 )
 from ._features import Features as Features, sift as sift

@@ -7,6 +7,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ._checks import check_count
 from ._features import Features
@@ -141,25 +142,79 @@ def match_codebook(model: AISMModel, descriptors: np.ndarray, config: DetectConf
     return feat, idx[feat, slot], 1.0 / per_feature[feat]
 
 
+def _overlap(b: np.ndarray, c: np.ndarray) -> tuple[float, float, float]:
+    """IoU of boxes `b` and `c`, and the fractions of `b`'s and of `c`'s area inside the
+    other."""
+    area = max(b[2] - b[0], 0) * max(b[3] - b[1], 0)
+    other = max(c[2] - c[0], 0) * max(c[3] - c[1], 0)
+    w = max(0.0, min(b[2], c[2]) - max(b[0], c[0]))
+    h = max(0.0, min(b[3], c[3]) - max(b[1], c[1]))
+    inter = w * h
+    union = area + other - inter
+    return (
+        inter / union if union > 0 else 0.0,
+        inter / area if area > 0 else 0.0,
+        inter / other if other > 0 else 0.0,
+    )
+
+
 def _merge(boxes: np.ndarray, scores: np.ndarray, merge_iou: float) -> list[int]:
     keep: list[int] = []
     for i in np.argsort(-scores, kind="stable"):
-        b = boxes[i]
-        area = max(b[2] - b[0], 0) * max(b[3] - b[1], 0)
         ok = True
         for j in keep:
-            c = boxes[j]
-            w = max(0.0, min(b[2], c[2]) - max(b[0], c[0]))
-            h = max(0.0, min(b[3], c[3]) - max(b[1], c[1]))
-            inter = w * h
-            other = max(c[2] - c[0], 0) * max(c[3] - c[1], 0)
-            union = area + other - inter
-            if (union > 0 and inter / union > merge_iou) or (area > 0 and inter / area > 0.7):
+            overlap, inside, _ = _overlap(boxes[i], boxes[j])
+            if overlap > merge_iou or inside > 0.7:
                 ok = False
                 break
         if ok:
             keep.append(int(i))
     return keep
+
+
+def join_detections(
+    first_boxes: ArrayLike,
+    first_scores: ArrayLike,
+    second_boxes: ArrayLike,
+    second_scores: ArrayLike,
+    merge_iou: float = 0.05,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The detections of two detectors on one image (e.g. rotation-aware and scale-only
+    voting, each with its own threshold): all of the first, then those of the second that
+    none of the first already covers. A second box is covered when it overlaps a first one
+    by an IoU above `merge_iou` or when either lies mostly (> 0.7 of its area) inside the
+    other: the two detectors boxed the same object, each in its own way.
+
+    **Returns:**
+
+    `(boxes (K + L', 4), scores (K + L',), source (K + L',))`, `source` 0 for a detection of
+    the first detector, 1 for one of the second; the scores are each detector's own.
+    """
+    b1 = np.asarray(first_boxes, np.float64).reshape(-1, 4)
+    b2 = np.asarray(second_boxes, np.float64).reshape(-1, 4)
+    s1 = np.asarray(first_scores, np.float64).reshape(-1)
+    s2 = np.asarray(second_scores, np.float64).reshape(-1)
+    for name, b, sc in (("first", b1, s1), ("second", b2, s2)):
+        if b.shape[0] != sc.shape[0]:
+            raise ValueError(
+                f"{name}_boxes, {name}_scores: expected (K, 4) and (K,), got "
+                f"{np.shape(b)}, {np.shape(sc)}"
+            )
+    if not 0.0 <= merge_iou <= 1.0:
+        raise ValueError(f"merge_iou: expected a value in [0, 1], got {merge_iou}")
+
+    def covered(b):
+        for c in b1:
+            overlap, inside, contains = _overlap(b, c)
+            if overlap > merge_iou or inside > 0.7 or contains > 0.7:
+                return True
+        return False
+
+    extra = np.array([not covered(b) for b in b2], bool)
+    boxes = np.concatenate([b1, b2[extra]])
+    scores = np.concatenate([s1, s2[extra]])
+    source = np.concatenate([np.zeros(b1.shape[0], int), np.ones(int(extra.sum()), int)])
+    return boxes, scores, source
 
 
 def select_modes(
