@@ -28,6 +28,20 @@ def _elongated_crop(seed=0):
     return cv2.GaussianBlur(crop, (3, 3), 0.8)
 
 
+def _train_args(tmp_path, seed):
+    """A folder with one crop, and the `train` arguments for a one-rotation model of it."""
+    crops = tmp_path / "crops"
+    crops.mkdir()
+    crop = _elongated_crop(seed)
+    cv2.imwrite(str(crops / "obj_0001.png"), crop)
+    path = tmp_path / "model.npz"
+    return (
+        crop,
+        path,
+        ["train", "--object", "thing", str(crops), "--out", str(path), "--rotations", "0"],
+    )
+
+
 def test_rotation_voting_boxes_a_quarter_turned_object(tmp_path, capsys):
     crop = _elongated_crop()
     model = train_aism([crop], TrainConfig(rotations=(0.0,), codebook_size=150))
@@ -78,12 +92,7 @@ def test_min_support_filters_by_distinct_keypoints(tmp_path, capsys):
 
 
 def test_optical_density_model_from_the_train_command(tmp_path, capsys):
-    crops = tmp_path / "crops"
-    crops.mkdir()
-    crop = _elongated_crop(2)
-    cv2.imwrite(str(crops / "obj_0001.png"), crop)
-    path = tmp_path / "model.npz"
-    train = ["train", "--object", "thing", str(crops), "--out", str(path), "--rotations", "0"]
+    crop, path, train = _train_args(tmp_path, 2)
     assert main([*train, "--codebook-size", "120", "--optical-density"]) == 0
     capsys.readouterr()
     assert load(path).config.optical_density
@@ -136,12 +145,7 @@ def test_train_clutter_copies_over_the_scenes_background(tmp_path, capsys):
 
 
 def test_upscale_finds_a_small_object_trained_at_a_larger_size(tmp_path, capsys):
-    crops = tmp_path / "crops"
-    crops.mkdir()
-    crop = _elongated_crop(4)
-    cv2.imwrite(str(crops / "obj_0001.png"), crop)
-    path = tmp_path / "model.npz"
-    train = ["train", "--object", "thing", str(crops), "--out", str(path), "--rotations", "0"]
+    crop, path, train = _train_args(tmp_path, 4)
     assert main([*train, "--codebook-size", "120", "--object-size", "160"]) == 0
     capsys.readouterr()
     assert load(path).object_size == pytest.approx(160.0, rel=0.02)
