@@ -37,9 +37,10 @@ overlapping modes and the handguns' voting before the folds, on `--seed 2` (one 
 all bags, their backgrounds its negatives and its calibration images). The pistols have no
 development split. The aim's operating point (at most one false alarm per image) is
 reported beside the tables: both votings of the main model joined (`join_detections`: the
-main voting's detections, then those of the other voting that none of them covers), each
-calibrated the same way at `AIM_FALSE_ALARMS_PER_IMAGE` (chosen on the development
-composites: the two votings miss different revolvers).
+main voting's detections, then those of the other voting, with the floor
+`SECOND_LOOK_MIN_SUPPORT`, that none of them covers), each calibrated the same way at
+`AIM_FALSE_ALARMS_PER_IMAGE` (chosen on the development composites: the two votings miss
+different revolvers).
 
 Voting (`VOTING`, chosen on the development composites): rotation-aware
 (`DetectConfig.rotation_voting`) for the handguns, scale-only for the razor blade. The
@@ -115,6 +116,11 @@ MIN_SUPPORT = {"handgun": 6, "razor": 9}
 # their own resolution too few of a blade's keypoints agree on one mode). Not for the
 # handguns, where it did not help.
 RAZOR_UPSCALE = 2.0
+# The aim's operating point joins to the main voting the other voting of the same model,
+# with this support floor (chosen on the development composites for the handguns, among
+# 6, 8, 10, 12 and 15: the most revolvers found, then the fewest false alarms; the razor
+# blade keeps its floor, the join changed nothing for it there).
+SECOND_LOOK_MIN_SUPPORT = {"handgun": 10, "razor": MIN_SUPPORT["razor"]}
 # Handgun models: SIFT on the optical density (`TrainConfig.optical_density`; chosen on the
 # development composites in the folds: a gun over clutter keeps its edges). Not for the
 # razor blade, whose faint blade loses its keypoints there.
@@ -268,6 +274,10 @@ def main(argv=None) -> int:
         configs["handgun"]["rotation"], keypoint_box_weight=HANDGUN_KEYPOINT_BOX
     )
     other = {"rotation": "scale", "scale": "rotation"}
+    for obj, c in configs.items():
+        c["second"] = dataclasses.replace(
+            c[other[VOTING[obj]]], min_support=SECOND_LOOK_MIN_SUPPORT[obj]
+        )
     report: dict = {
         "seed": args.seed,
         "voting": VOTING,
@@ -337,7 +347,8 @@ def main(argv=None) -> int:
     def fold_thresholds(models, obj, ignore_pistols):
         """Each fold's thresholds from its calibration scene: per voting at
         `FALSE_ALARMS_PER_IMAGE` (`[voting][bag]`), and at the aim's rate the main model's
-        with either voting (`[voting][bag]`); also recorded under `obj` for the report."""
+        with the main voting and with the second look (`[main voting or "second"][bag]`);
+        also recorded under `obj` for the report."""
         t = {
             v: {
                 b: calibrated(models[b][v], [calibration_scenes[b]], ignore_pistols, v, obj)
@@ -358,19 +369,23 @@ def main(argv=None) -> int:
                 )
                 for b in bags
             }
-            for v in variants
+            for v in (main, "second")
         }
         thresholds_used[obj], other_thresholds[obj] = t[main], t[other[main]]
-        aim_thresholds[obj] = {v: aim[v] for v in (main, other[main])}
+        aim_thresholds[obj] = aim
         return t, aim
 
     def second_look(models, obj, name, image, dets):
-        """The other voting's detections of the main model on `image` (`dets`: those of
-        `models[name]` by voting, reused where the main model serves both votings)."""
+        """The main model's detections on `image` with the other voting and the second
+        look's floor (`configs[obj]["second"]`); `dets`, those of `models[name]` by voting,
+        are reused where they are the same."""
         main, second = VOTING[obj], other[VOTING[obj]]
-        if models[name][main] is models[name][second]:
+        if (
+            models[name][main] is models[name][second]
+            and configs[obj]["second"] == configs[obj][second]
+        ):
             return dets[second]
-        return detect(models[name][main], image, at_zero(second, obj))
+        return detect(models[name][main], image, at_zero("second", obj))
 
     def joined(main_dets, other_dets, obj, name, t_aim):
         """The aim's operating point on one image: the main voting's detections at its aim
@@ -378,7 +393,7 @@ def main(argv=None) -> int:
         (`join_detections`)."""
         (b1, s1), (b2, s2) = (
             above([d], t_aim[v][name])[0]
-            for d, v in ((main_dets, VOTING[obj]), (other_dets, other[VOTING[obj]]))
+            for d, v in ((main_dets, VOTING[obj]), (other_dets, "second"))
         )
         boxes, scores, _ = join_detections(b1, s1, b2, s2, configs[obj][VOTING[obj]].merge_iou)
         return boxes, scores
@@ -387,7 +402,7 @@ def main(argv=None) -> int:
         """Test crops composited into the bags in turn, each scored by its bag's fold models
         `models[bag][voting]` with every voting: the tables of the main and the other voting
         at the fold thresholds `t[voting][bag]`, the main sweep, and the table of the main
-        model's two votings joined at the aim's fold thresholds `t_aim[voting][bag]`
+        model's two votings joined at the aim's fold thresholds `t_aim[...][bag]`
         (`joined`). A crop and size for which the bag has no place (`composite`) are drawn
         again."""
         main, other_voting = VOTING[obj], other[VOTING[obj]]
@@ -593,11 +608,15 @@ def main(argv=None) -> int:
         "",
         "At the aim's operating point (at most one false alarm per image): the main voting's "
         "detections joined by those of the other voting with the same model (the main "
-        "table's) that none of them covers (`join_detections`), each voting's threshold "
+        "table's), supported by at least "
+        f"{SECOND_LOOK_MIN_SUPPORT['handgun']} (handguns) or "
+        f"{SECOND_LOOK_MIN_SUPPORT['razor']} (razor blade) distinct keypoints, that none of "
+        "them covers (`join_detections`), each voting's threshold "
         f"calibrated the same way at {AIM_FALSE_ALARMS_PER_IMAGE:g} false alarm per negative "
         f"image (thresholds of the folds {'/'.join(bags)}: "
         + "; ".join(
-            f"{obj} {v} " + "/".join(f"{x:.2f}" for x in ts.values())
+            f"{obj} {v if v != 'second' else other[VOTING[obj]] + ' (second look)'} "
+            + "/".join(f"{x:.2f}" for x in ts.values())
             for obj, per_voting in aim_thresholds.items()
             for v, ts in per_voting.items()
         )
