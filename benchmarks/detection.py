@@ -44,6 +44,19 @@ def _median_time(fn, repeats):
     return statistics.median(times)
 
 
+def _time_detect(model, image, config, repeats):
+    """Median time of the whole `detect`, after one call that compiles."""
+    detect(model, image, config)
+    return _median_time(lambda: detect(model, image, config), repeats)
+
+
+def _detect_line(t_detect, t_sift):
+    return (
+        f"detect (whole), fixed scale    median {t_detect * 1e3:9.1f} ms  "
+        f"ratio {t_detect / t_sift:5.2f}x SIFT"
+    )
+
+
 def _synthetic(rng):
     crop = np.full((300, 400), 225, np.uint8)
     pts = np.array([[40, 150], [200, 40], [370, 90], [330, 260], [120, 240]], np.int32)
@@ -96,8 +109,7 @@ def main() -> None:
         config = DetectConfig(rotation_voting=rotation)
         name = "rotation-aware" if rotation else "scale-only"
         name += " (default)" if rotation == default else ""
-        detect(model, image, config)  # compile
-        t_detect = _median_time(lambda config=config: detect(model, image, config), repeats)
+        t_detect = _time_detect(model, image, config, repeats)
 
         small, _ = working_image(image, config.max_side, config.upscale)
         feats = model.sift(small)
@@ -123,10 +135,7 @@ def main() -> None:
             f"occurrences per word (padded): {model.occurrence_boxes.shape[1]}, "
             f"outline vertices (padded): {model.outlines.shape[1]}"
         )
-        print(
-            f"detect (whole), fixed scale    median {t_detect * 1e3:9.1f} ms  "
-            f"ratio {t_detect / t_sift:5.2f}x SIFT"
-        )
+        print(_detect_line(t_detect, t_sift))
         print(f"voting, vmap + jit             median {t_vmap * 1e3:9.2f} ms")
         print(
             f"voting, Python loop reference  median {t_loop * 1e3:9.1f} ms  "
@@ -140,13 +149,9 @@ def main() -> None:
         crops, TrainConfig(rotations=(0.0, 90.0, 180.0, 270.0), flip=True, optical_density=True)
     )
     config = DetectConfig(rotation_voting=True, min_support=6, keypoint_box_weight=0.35)
-    detect(od_model, image, config)  # compile
-    t_detect = _median_time(lambda: detect(od_model, image, config), repeats)
+    t_detect = _time_detect(od_model, image, config, repeats)
     print("-- GDXray protocol settings (optical density, rotation-aware, min_support 6)")
-    print(
-        f"detect (whole), fixed scale    median {t_detect * 1e3:9.1f} ms  "
-        f"ratio {t_detect / t_sift:5.2f}x SIFT"
-    )
+    print(_detect_line(t_detect, t_sift))
 
     # The razor-blade settings of the same protocol: the working image enlarged twice, a
     # model trained at twice the blades' size, scale-only voting, a floor of 9 keypoints.
@@ -156,17 +161,12 @@ def main() -> None:
             rotations=(0.0, 90.0, 180.0, 270.0), flip=True, object_size=160.0, codebook_size=2000
         ),
     )
-    config = DetectConfig(upscale=2.0, min_support=9)
-    detect(razor_model, image, config)  # compile
-    t_detect = _median_time(lambda: detect(razor_model, image, config), repeats)
+    t_detect = _time_detect(razor_model, image, DetectConfig(upscale=2.0, min_support=9), repeats)
     print(
         f"-- GDXray razor-blade settings (upscale 2, scale-only, min_support 9; "
         f"{len(razor_crops)} crops)"
     )
-    print(
-        f"detect (whole), fixed scale    median {t_detect * 1e3:9.1f} ms  "
-        f"ratio {t_detect / t_sift:5.2f}x SIFT"
-    )
+    print(_detect_line(t_detect, t_sift))
 
 
 if __name__ == "__main__":

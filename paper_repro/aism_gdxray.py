@@ -331,8 +331,10 @@ def main(argv=None) -> int:
             ignore=[scenes[s][1] for s in names] if ignore_pistols else None,
         ).threshold
 
-    def above(dets, t):
-        return [(b[s >= t], s[s >= t]) for b, s in dets]
+    def above(pair, t):
+        """The `(boxes, scores)` pair's detections scoring at least `t`."""
+        b, s = pair
+        return b[s >= t], s[s >= t]
 
     def at_zero(voting, obj="handgun"):
         return dataclasses.replace(configs[obj][voting], threshold=0.0)
@@ -392,8 +394,7 @@ def main(argv=None) -> int:
         threshold, joined by those of the other voting with the same model at its own
         (`join_detections`)."""
         (b1, s1), (b2, s2) = (
-            above([d], t_aim[v][name])[0]
-            for d, v in ((main_dets, VOTING[obj]), (other_dets, "second"))
+            above(d, t_aim[v][name]) for d, v in ((main_dets, VOTING[obj]), (other_dets, "second"))
         )
         boxes, scores, _ = join_detections(b1, s1, b2, s2, configs[obj][VOTING[obj]].merge_iou)
         return boxes, scores
@@ -420,16 +421,16 @@ def main(argv=None) -> int:
             else:
                 raise RuntimeError(f"no place found in bag {name} for a test crop")
             image, box = placed
-            found = {}
-            for v in variants:
-                found[v] = detect(models[name][v], image, at_zero(v, obj))
+            found = {v: detect(models[name][v], image, at_zero(v, obj)) for v in variants}
             found["second"] = second_look(models, obj, name, image, found)
-            for v, d in found.items():
-                found[v] = drop_dont_care(d, pistol) if drop_pistol else (d.boxes, d.scores)
+            found = {
+                k: drop_dont_care(d, pistol) if drop_pistol else (d.boxes, d.scores)
+                for k, d in found.items()
+            }
             for v in variants:
                 dets[v].append(found[v])
-            kept["main"].append(above([found[main]], t[main][name])[0])
-            kept["other"].append(above([found[other_voting]], t[other_voting][name])[0])
+            kept["main"].append(above(found[main], t[main][name]))
+            kept["other"].append(above(found[other_voting], t[other_voting][name]))
             kept["aim"].append(joined(found[main], found["second"], obj, name, t_aim))
             gts.append(box[None, :])
             if i < n_draw:
@@ -481,19 +482,12 @@ def main(argv=None) -> int:
     for held in bags:
         image, boxes = scenes[held]
         found = {v: detect(handgun[held][v], image, at_zero(v)) for v in variants}
-        second = second_look(handgun, "handgun", held, image, found)
+        found["second"] = second_look(handgun, "handgun", held, image, found)
+        found = {k: (d.boxes, d.scores) for k, d in found.items()}
         for v in variants:
-            kept[v].append(above([(found[v].boxes, found[v].scores)], t_hand[v][held])[0])
-        raw.append((found[main_v].boxes, found[main_v].scores))
-        aim_kept.append(
-            joined(
-                (found[main_v].boxes, found[main_v].scores),
-                (second.boxes, second.scores),
-                "handgun",
-                held,
-                t_hand_aim,
-            )
-        )
+            kept[v].append(above(found[v], t_hand[v][held]))
+        raw.append(found[main_v])
+        aim_kept.append(joined(found[main_v], found["second"], "handgun", held, t_hand_aim))
         gts.append(boxes)
         draw(figures / f"pistol_{held}.png", image, *kept[main_v][-1], boxes)
     report["calibration_scenes"] = calibration_scenes

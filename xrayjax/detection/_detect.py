@@ -292,10 +292,8 @@ def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) 
             f"config.keypoint_box_weight: expected a value in [0, 1], got "
             f"{config.keypoint_box_weight}"
         )
-    if not (np.isfinite(config.upscale) and config.upscale >= 1.0):
-        raise ValueError(f"config.upscale: expected a finite factor >= 1, got {config.upscale}")
     gray = to_gray8(image)
-    small, factor = working_image(gray, config.max_side, config.upscale)
+    small, factor = working_image(gray, config.max_side, config.upscale, "config.upscale")
     feats = model.sift(small)
     dtype = model.occurrence_boxes.dtype
     image_feats = feats.transformed(1.0 / factor)

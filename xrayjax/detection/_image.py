@@ -88,17 +88,18 @@ def shrink_to(image: np.ndarray, max_side: int | None) -> tuple[np.ndarray, floa
 
 
 def working_image(
-    image: np.ndarray, max_side: int | None, upscale: float = 1.0
+    image: np.ndarray, max_side: int | None, upscale: float = 1.0, name: str = "upscale"
 ) -> tuple[np.ndarray, float]:
     """The image at the detector's working pixel scale: shrunk by `shrink_to(image,
     max_side)`, then enlarged by `upscale` (>= 1, bicubic; 1: not at all).
 
     **Returns:**
 
-    `(resized, factor)` with `factor` = working pixels per original pixel.
+    `(resized, factor)` with `factor` = working pixels per original pixel. A bad `upscale`
+    is reported under `name`.
     """
     if not (np.isfinite(upscale) and upscale >= 1.0):
-        raise ValueError(f"upscale: expected a finite factor >= 1, got {upscale}")
+        raise ValueError(f"{name}: expected a finite factor >= 1, got {upscale}")
     small, factor = shrink_to(image, max_side)
     if upscale == 1.0:
         return small, factor
