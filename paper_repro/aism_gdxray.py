@@ -29,7 +29,8 @@ on the fold's calibration scene (its pistol ignored for the handgun models; with
 the threshold lies just above its strongest false alarms), at `FALSE_ALARMS_PER_IMAGE`.
 Every kept detection also needs `MIN_SUPPORT[object]` distinct supporting keypoints
 (`DetectConfig.min_support`), and the handgun models take SIFT features of the optical
-density (`HANDGUN_OPTICAL_DENSITY`), the razor-blade models an enlarged working image
+density (`HANDGUN_OPTICAL_DENSITY`) at a higher contrast threshold
+(`HANDGUN_CONTRAST_THRESHOLD`), the razor-blade models an enlarged working image
 (`RAZOR_UPSCALE`). These and the razor blade's voting were chosen on
 development composites in the folds (seeds 2-4: other places, sizes and crops drawn than
 the test composites of the default `--seed 1`); the rate, the codebook size, the merging of
@@ -109,7 +110,7 @@ HANDGUN_KEYPOINT_BOX = 0.35
 # (`DetectConfig.min_support`, applied before the merge; chosen on the development
 # composites in the folds, seeds 2-4: without it, the folds' unseen bags give many false
 # alarms of one to three keypoints that outscore, and absorb, weak true detections).
-MIN_SUPPORT = {"handgun": 6, "razor": 9}
+MIN_SUPPORT = {"handgun": 4, "razor": 9}
 # Razor blades (60-100 pixels long in the bags) are detected on a working image enlarged
 # this many times (`DetectConfig.upscale`), by a model trained at this many times their
 # size (`TrainConfig.object_size` 80 -> 160; chosen on the development composites: at
@@ -120,11 +121,17 @@ RAZOR_UPSCALE = 2.0
 # with this support floor (chosen on the development composites for the handguns, among
 # 6, 8, 10, 12 and 15: the most revolvers found, then the fewest false alarms; the razor
 # blade keeps its floor, the join changed nothing for it there).
-SECOND_LOOK_MIN_SUPPORT = {"handgun": 10, "razor": MIN_SUPPORT["razor"]}
+SECOND_LOOK_MIN_SUPPORT = {"handgun": 8, "razor": MIN_SUPPORT["razor"]}
 # Handgun models: SIFT on the optical density (`TrainConfig.optical_density`; chosen on the
 # development composites in the folds: a gun over clutter keeps its edges). Not for the
 # razor blade, whose faint blade loses its keypoints there.
 HANDGUN_OPTICAL_DENSITY = True
+# Handgun models: SIFT contrast threshold (`TrainConfig.contrast_threshold`, OpenCV's
+# default 0.04; chosen on the development composites in the folds, among 0.02 to 0.1:
+# fewer, stronger keypoints on the optical density match the revolver's words more
+# reliably). Not for the razor blade, which keeps OpenCV's default: its faint blade loses
+# its keypoints at 0.06, and 0.03 gave many more false alarms.
+HANDGUN_CONTRAST_THRESHOLD = 0.08
 
 
 def composite(bag: np.ndarray, crop: np.ndarray, size: float, rng: np.random.Generator, avoid=None):
@@ -258,6 +265,7 @@ def main(argv=None) -> int:
         flip=True,
         codebook_size=4000,
         optical_density=HANDGUN_OPTICAL_DENSITY,
+        contrast_threshold=HANDGUN_CONTRAST_THRESHOLD,
     )
     variants = {
         "rotation": DetectConfig(rotation_voting=True),
@@ -504,6 +512,7 @@ def main(argv=None) -> int:
         object_size=80.0 * RAZOR_UPSCALE,
         codebook_size=2000,
         optical_density=False,
+        contrast_threshold=0.04,
     )
     razor = {}
     for b in bags:
@@ -577,7 +586,9 @@ def main(argv=None) -> int:
         f"{MIN_SUPPORT['handgun']} (handguns) or {MIN_SUPPORT['razor']} (razor blade) "
         "distinct keypoints (`min_support`); the handgun models' SIFT features "
         f"{'of the optical density' if HANDGUN_OPTICAL_DENSITY else 'of the gray levels'} "
-        "(`optical_density`); the razor blade detected on a working image enlarged "
+        "(`optical_density`) at SIFT contrast threshold "
+        f"{HANDGUN_CONTRAST_THRESHOLD:g} (`contrast_threshold`; 0.04 for the razor blade); "
+        "the razor blade detected on a working image enlarged "
         f"{RAZOR_UPSCALE:g} times (`upscale`) by models trained at that many times its size. "
         "One fold per bag scene: its composites and its pistol are scored by models that never "
         "saw that scene. Score threshold of each fold's model from its false alarms on the "
