@@ -143,14 +143,23 @@ def main() -> None:
         )
 
     # The settings of the GDXray handgun protocol (paper_repro/aism_gdxray.py): SIFT on the
-    # optical density, rotation-aware voting, a support floor of 6 keypoints before the
-    # merge, boxes moved towards the supporting keypoints.
+    # optical density at contrast threshold 0.08, rotation-aware voting, a support floor of
+    # 4 keypoints before the merge, boxes moved towards the supporting keypoints.
     od_model = train_aism(
-        crops, TrainConfig(rotations=(0.0, 90.0, 180.0, 270.0), flip=True, optical_density=True)
+        crops,
+        TrainConfig(
+            rotations=(0.0, 90.0, 180.0, 270.0),
+            flip=True,
+            optical_density=True,
+            contrast_threshold=0.08,
+        ),
     )
-    config = DetectConfig(rotation_voting=True, min_support=6, keypoint_box_weight=0.35)
+    config = DetectConfig(rotation_voting=True, min_support=4, keypoint_box_weight=0.35)
     t_detect = _time_detect(od_model, image, config, repeats)
-    print("-- GDXray protocol settings (optical density, rotation-aware, min_support 6)")
+    print(
+        "-- GDXray protocol settings (optical density, contrast threshold 0.08, "
+        "rotation-aware, min_support 4)"
+    )
     print(_detect_line(t_detect, t_sift))
 
     # The razor-blade settings of the same protocol: the working image enlarged twice, a
