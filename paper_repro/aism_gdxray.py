@@ -51,7 +51,7 @@ model, for the handguns (scale-only) with models whose pistol crops also have 45
 rotation-aware boxes are moved part of the way towards the extent of each detection's
 supporting keypoints (`DetectConfig.keypoint_box_weight`, `HANDGUN_KEYPOINT_BOX`, chosen on
 the development composites among other box rules: the mean of the votes' boxes is too square
-for thin views).
+for thin views), and so are the razor blade's scale-only boxes (`RAZOR_KEYPOINT_BOX`).
 
 Writes `paper_repro/results/aism_gdxray.md`, `.csv` and `.json` (numbers only; figures of
 GDXray images go to `paper_repro/results/gdxray/`, never into the repository).
@@ -106,6 +106,10 @@ PISTOL_CROP_ANGLES = {"rotation": (0.0,), "scale": (0.0, 45.0)}
 # supporting keypoints (`DetectConfig.keypoint_box_weight`; chosen on the development
 # composites: same F1 at a_o > 0.3, higher at a_o > 0.5 than the mean box alone).
 HANDGUN_KEYPOINT_BOX = 0.35
+# Razor blades, scale-only voting: the same rule, further (chosen on the development
+# composites among 0.35 to 1: 75 -> 81 of 120 blades at a_o > 0.5, 94 -> 96 at a_o > 0.3,
+# the mean box being too square for blades seen at a slant).
+RAZOR_KEYPOINT_BOX = 0.55
 # Per object, a kept detection needs this many distinct supporting keypoints
 # (`DetectConfig.min_support`, applied before the merge; chosen on the development
 # composites in the folds, seeds 2-4: without it, the folds' unseen bags give many false
@@ -280,6 +284,9 @@ def main(argv=None) -> int:
     }
     configs["handgun"]["rotation"] = dataclasses.replace(
         configs["handgun"]["rotation"], keypoint_box_weight=HANDGUN_KEYPOINT_BOX
+    )
+    configs["razor"]["scale"] = dataclasses.replace(
+        configs["razor"]["scale"], keypoint_box_weight=RAZOR_KEYPOINT_BOX
     )
     other = {"rotation": "scale", "scale": "rotation"}
     for obj, c in configs.items():
@@ -582,7 +589,8 @@ def main(argv=None) -> int:
         f"pistols), {VOTING['razor']} for the razor blade (`rotation`: rotation-aware, "
         "`scale`: scale only); the handguns' rotation-aware boxes moved "
         f"{HANDGUN_KEYPOINT_BOX:g} of the way towards their supporting keypoints' extent "
-        "(`keypoint_box_weight`); every detection supported by at least "
+        f"(`keypoint_box_weight`), the razor blade's {VOTING['razor']} boxes "
+        f"{RAZOR_KEYPOINT_BOX:g} of the way; every detection supported by at least "
         f"{MIN_SUPPORT['handgun']} (handguns) or {MIN_SUPPORT['razor']} (razor blade) "
         "distinct keypoints (`min_support`); the handgun models' SIFT features "
         f"{'of the optical density' if HANDGUN_OPTICAL_DENSITY else 'of the gray levels'} "
