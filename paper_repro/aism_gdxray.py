@@ -40,8 +40,8 @@ development split. The aim's operating point (at most one false alarm per image)
 reported beside the tables: both votings of the main model joined (`join_detections`: the
 main voting's detections, then those of the other voting, with the floor
 `SECOND_LOOK_MIN_SUPPORT`, that none of them covers), each calibrated the same way at
-`AIM_FALSE_ALARMS_PER_IMAGE` (chosen on the development composites: the two votings miss
-different revolvers).
+the rate `AIM_FALSE_ALARMS_PER_IMAGE` of each object (the join and the rates chosen on the
+development composites: the two votings miss different revolvers).
 
 Voting (`VOTING`, chosen on the development composites): rotation-aware
 (`DetectConfig.rotation_voting`) for the handguns, scale-only for the razor blade. The
@@ -90,8 +90,11 @@ RESULTS = pathlib.Path(__file__).resolve().parent / "results"
 # (chosen on the development composites).
 FALSE_ALARMS_PER_IMAGE = 0.2
 # The aim's operating point (at most one false alarm per image): both votings joined, each
-# calibrated the same way at this rate, reported beside the tables.
-AIM_FALSE_ALARMS_PER_IMAGE = 1.0
+# calibrated the same way at this rate, reported beside the tables. Per object (chosen on
+# the development composites): at 1 per calibration image the razor blade gave 1.2 false
+# alarms per development image (the handguns 0.01); any rate below 1 keeps none of the
+# single calibration image's false alarms, hence the razor blade's 0.5.
+AIM_FALSE_ALARMS_PER_IMAGE = {"handgun": 1.0, "razor": 0.5}
 DEV_SEED = 2
 # Voting of each object's tables, chosen on the development composites (the other voting
 # is listed after the tables): rotation-aware for the handguns, scale-only for the razor
@@ -382,7 +385,7 @@ def main(argv=None) -> int:
                     ignore_pistols,
                     v,
                     obj,
-                    rate=AIM_FALSE_ALARMS_PER_IMAGE,
+                    rate=AIM_FALSE_ALARMS_PER_IMAGE[obj],
                 )
                 for b in bags
             }
@@ -625,7 +628,9 @@ def main(argv=None) -> int:
         f"{SECOND_LOOK_MIN_SUPPORT['handgun']} (handguns) or "
         f"{SECOND_LOOK_MIN_SUPPORT['razor']} (razor blade) distinct keypoints, that none of "
         "them covers (`join_detections`), each voting's threshold "
-        f"calibrated the same way at {AIM_FALSE_ALARMS_PER_IMAGE:g} false alarm per negative "
+        "calibrated the same way at "
+        f"{AIM_FALSE_ALARMS_PER_IMAGE['handgun']:g} (handguns) or "
+        f"{AIM_FALSE_ALARMS_PER_IMAGE['razor']:g} (razor blade) false alarms per negative "
         f"image (thresholds of the folds {'/'.join(bags)}: "
         + "; ".join(
             f"{obj} {v if v != 'second' else other[VOTING[obj]] + ' (second look)'} "
