@@ -136,9 +136,10 @@ HANDGUN_OPTICAL_DENSITY = True
 # Handgun models: SIFT contrast threshold (`TrainConfig.contrast_threshold`, OpenCV's
 # default 0.04; chosen on the development composites in the folds, among 0.02 to 0.1:
 # fewer, stronger keypoints on the optical density match the revolver's words more
-# reliably). Not for the razor blade, which keeps OpenCV's default: its faint blade loses
-# its keypoints at 0.06, and 0.03 gave many more false alarms.
+# reliably). The razor blade keeps OpenCV's default: its faint blade loses its keypoints
+# at 0.06, and 0.03 gave many more false alarms.
 HANDGUN_CONTRAST_THRESHOLD = 0.08
+RAZOR_CONTRAST_THRESHOLD = 0.04
 
 
 def composite(bag: np.ndarray, crop: np.ndarray, size: float, rng: np.random.Generator, avoid=None):
@@ -522,7 +523,7 @@ def main(argv=None) -> int:
         object_size=80.0 * RAZOR_UPSCALE,
         codebook_size=2000,
         optical_density=False,
-        contrast_threshold=0.04,
+        contrast_threshold=RAZOR_CONTRAST_THRESHOLD,
     )
     razor = {}
     for b in bags:
@@ -598,7 +599,8 @@ def main(argv=None) -> int:
         "distinct keypoints (`min_support`); the handgun models' SIFT features "
         f"{'of the optical density' if HANDGUN_OPTICAL_DENSITY else 'of the gray levels'} "
         "(`optical_density`) at SIFT contrast threshold "
-        f"{HANDGUN_CONTRAST_THRESHOLD:g} (`contrast_threshold`; 0.04 for the razor blade); "
+        f"{HANDGUN_CONTRAST_THRESHOLD:g} (`contrast_threshold`; "
+        f"{RAZOR_CONTRAST_THRESHOLD:g} for the razor blade); "
         "the razor blade detected on a working image enlarged "
         f"{RAZOR_UPSCALE:g} times (`upscale`) by models trained at that many times its size. "
         "One fold per bag scene: its composites and its pistol are scored by models that never "
