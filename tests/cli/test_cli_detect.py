@@ -2,7 +2,9 @@
 `--rotation-voting`; `--min-support` keeps only well-supported detections; a model trained
 with `--optical-density` finds its object behind an absorber; `train --clutter-copies` adds
 views of flat-background crops over the `--scenes`' background; a model trained with
-`--object-size` finds a small object with `detect --upscale`."""
+`--object-size` finds a small object with `detect --upscale`; `train --contrast-threshold`
+is the model's SIFT setting and `detect --keypoint-box` moves boxes linearly towards the
+supporting keypoints."""
 
 import json
 
@@ -171,3 +173,44 @@ def test_upscale_finds_a_small_object_trained_at_a_larger_size(tmp_path, capsys)
         with pytest.raises(SystemExit):
             main([*train, "--object-size", bad])
         assert "--object-size: expected a number > 0" in capsys.readouterr().err
+
+
+def test_contrast_threshold_and_keypoint_box(tmp_path, capsys):
+    crop, path, train = _train_args(tmp_path, 5)
+    assert main([*train, "--codebook-size", "120", "--contrast-threshold", "0.08"]) == 0
+    capsys.readouterr()
+    model = load(path)
+    assert model.config.contrast_threshold == 0.08
+    scene = np.full((300, 500), 225, np.uint8)
+    scene[90:210, 90:410] = crop
+    # The model extracts what OpenCV's SIFT finds at that threshold (less the keypoints
+    # below its smallest scale), fewer than at 0.04.
+    smallest = model.config.min_keypoint_scale
+    found = {
+        t: sum(kp.size >= smallest for kp in cv2.SIFT_create(contrastThreshold=t).detect(scene))
+        for t in (0.04, 0.08)
+    }
+    assert model.sift(scene).n_keypoints == found[0.08] < found[0.04]
+    ys, xs = np.nonzero(scene < 150)
+    truth = np.array([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1], float)
+    image = str(tmp_path / "scene.png")
+    cv2.imwrite(image, scene)
+    detect = ["detect", image, "--model", str(path), "--threshold", "0.5"]
+    boxes = {}
+    for w in ("0", "0.5", "1"):
+        assert main([*detect, "--keypoint-box", w]) == 0
+        boxes[w] = np.array(json.loads(capsys.readouterr().out)["boxes"])
+    assert len(boxes["0"]) >= 1 and boxes["0"].shape == boxes["1"].shape
+    assert float(iou(boxes["1"][0], truth)) > 0.5
+    assert np.abs(boxes["1"] - boxes["0"]).max() > 1.0  # the extent differs from the mean box
+    # The rule is linear in W: halfway is the mean of none and all the way (for the
+    # object's box, which lies inside the image: boxes are clipped to it afterwards).
+    np.testing.assert_allclose(boxes["0.5"][0], (boxes["0"][0] + boxes["1"][0]) / 2, atol=0.11)
+    for bad in ("1.5", "-0.1", "nan", "half"):
+        with pytest.raises(SystemExit):
+            main([*detect, "--keypoint-box", bad])
+        assert "--keypoint-box: expected a number in [0, 1]" in capsys.readouterr().err
+    for bad in ("0", "-0.02", "low"):
+        with pytest.raises(SystemExit):
+            main([*train, "--contrast-threshold", bad])
+        assert "--contrast-threshold: expected a number > 0" in capsys.readouterr().err

@@ -20,9 +20,11 @@ def int_at_least(minimum: int) -> Callable[[str], int]:
     return parse
 
 
-def float_at_least(minimum: float, strict: bool = False) -> Callable[[str], float]:
+def float_at_least(
+    minimum: float, strict: bool = False, maximum: float | None = None
+) -> Callable[[str], float]:
     """An argparse `type`: a finite number of at least `minimum` (above it, with
-    `strict`), else a clear usage error."""
+    `strict`) and, when given, at most `maximum`, else a clear usage error."""
 
     def parse(text: str) -> float:
         try:
@@ -31,11 +33,14 @@ def float_at_least(minimum: float, strict: bool = False) -> Callable[[str], floa
             value = None
         ok = value is not None and math.isfinite(value)
         ok = ok and (value > minimum if strict else value >= minimum)
+        ok = ok and (maximum is None or value <= maximum)
         if not ok:
-            relation = ">" if strict else ">="
-            raise argparse.ArgumentTypeError(
-                f"expected a number {relation} {minimum:g}, got {text!r}"
-            )
+            if maximum is not None:
+                bracket = "(" if strict else "["
+                expected = f"in {bracket}{minimum:g}, {maximum:g}]"
+            else:
+                expected = f"{'>' if strict else '>='} {minimum:g}"
+            raise argparse.ArgumentTypeError(f"expected a number {expected}, got {text!r}")
         return value
 
     return parse

@@ -34,6 +34,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="keep only detections supported by at least N distinct keypoints (default 1)",
     )
     parser.add_argument(
+        "--keypoint-box",
+        type=float_at_least(0.0, maximum=1.0),
+        default=None,
+        metavar="W",
+        help="move each box the fraction W in [0, 1] of the way towards the extent of its "
+        "supporting keypoints (thin or slanted views); default 0",
+    )
+    parser.add_argument(
         "--rotation-voting",
         action="store_true",
         help="rotation-aware voting: votes also carry the object's in-plane rotation and "
@@ -75,6 +83,8 @@ def run(args: argparse.Namespace) -> int:
         changes["rotation_voting"] = True
     if args.min_support is not None:
         changes["min_support"] = args.min_support
+    if args.keypoint_box is not None:
+        changes["keypoint_box_weight"] = args.keypoint_box
     config = dataclasses.replace(config, **changes)
     dets = detect(model, image, config)
     result = {

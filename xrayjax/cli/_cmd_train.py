@@ -51,6 +51,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="each crop is resized so that its object's longer side is this many pixels "
         "(the model's pixel scale; default that of TrainConfig, 200)",
     )
+    parser.add_argument(
+        "--contrast-threshold",
+        type=float_at_least(0.0, strict=True),
+        default=None,
+        metavar="T",
+        help="SIFT contrast threshold (higher: fewer, stronger keypoints; stored in the "
+        "model, used by detect; default that of TrainConfig, OpenCV's 0.04)",
+    )
     parser.add_argument("--codebook-size", type=int, default=2000)
     parser.add_argument("--every", type=int, default=1, help="use every n-th crop of each folder")
 
@@ -123,6 +131,8 @@ def run(args: argparse.Namespace) -> int:
     )
     if args.object_size is not None:
         config = dataclasses.replace(config, object_size=args.object_size)
+    if args.contrast_threshold is not None:
+        config = dataclasses.replace(config, contrast_threshold=args.contrast_threshold)
     bar = tqdm(total=len(crops), desc=f"training {args.object}", unit="crop")
 
     def progress(done, total):
