@@ -78,7 +78,6 @@ def _images_in(folder):
 
 
 def run(args: argparse.Namespace) -> int:
-    import dataclasses
     import json
     import pathlib
 
@@ -121,6 +120,8 @@ def run(args: argparse.Namespace) -> int:
             "--clutter-copies: the copies are drawn over the background of the --scenes "
             "images, but no --scenes were given"
         )
+    # Options without a command-line default keep TrainConfig's.
+    given = {"object_size": args.object_size, "contrast_threshold": args.contrast_threshold}
     config = TrainConfig(
         root=not args.sift,
         optical_density=args.optical_density,
@@ -128,11 +129,8 @@ def run(args: argparse.Namespace) -> int:
         flip=args.flip,
         codebook_size=args.codebook_size,
         clutter_copies=args.clutter_copies,
+        **{k: v for k, v in given.items() if v is not None},
     )
-    if args.object_size is not None:
-        config = dataclasses.replace(config, object_size=args.object_size)
-    if args.contrast_threshold is not None:
-        config = dataclasses.replace(config, contrast_threshold=args.contrast_threshold)
     bar = tqdm(total=len(crops), desc=f"training {args.object}", unit="crop")
 
     def progress(done, total):
