@@ -13,6 +13,7 @@ Run: `python benchmarks/detection.py [--small]`.
 """
 
 import argparse
+import dataclasses
 import os
 import pathlib
 import statistics
@@ -98,7 +99,9 @@ def main() -> None:
     else:
         crops, image, source = _synthetic(rng)
         razor_crops = crops
-    model = train_aism(crops, TrainConfig(rotations=(0.0, 90.0, 180.0, 270.0), flip=True))
+    # Every model here: four in-plane rotations of each crop, mirrored.
+    views = TrainConfig(rotations=(0.0, 90.0, 180.0, 270.0), flip=True)
+    model = train_aism(crops, views)
     print(f"image {image.shape[1]}x{image.shape[0]}, {source}; JAX {jax.default_backend()}")
 
     sift = cv2.SIFT_create()
@@ -146,13 +149,7 @@ def main() -> None:
     # optical density at contrast threshold 0.08, rotation-aware voting, a support floor of
     # 4 keypoints before the merge, boxes moved towards the supporting keypoints.
     od_model = train_aism(
-        crops,
-        TrainConfig(
-            rotations=(0.0, 90.0, 180.0, 270.0),
-            flip=True,
-            optical_density=True,
-            contrast_threshold=0.08,
-        ),
+        crops, dataclasses.replace(views, optical_density=True, contrast_threshold=0.08)
     )
     config = DetectConfig(rotation_voting=True, min_support=4, keypoint_box_weight=0.35)
     t_detect = _time_detect(od_model, image, config, repeats)
@@ -165,10 +162,7 @@ def main() -> None:
     # The razor-blade settings of the same protocol: the working image enlarged twice, a
     # model trained at twice the blades' size, scale-only voting, a floor of 9 keypoints.
     razor_model = train_aism(
-        razor_crops,
-        TrainConfig(
-            rotations=(0.0, 90.0, 180.0, 270.0), flip=True, object_size=160.0, codebook_size=2000
-        ),
+        razor_crops, dataclasses.replace(views, object_size=160.0, codebook_size=2000)
     )
     t_detect = _time_detect(razor_model, image, DetectConfig(upscale=2.0, min_support=9), repeats)
     print(

@@ -572,8 +572,8 @@ def main(argv=None) -> int:
     def fold_line(ts):
         return ", ".join(f"{b} {t:.2f} (from {calibration_scenes[b]})" for b, t in ts.items())
 
-    def threshold_line(ts):
-        return ", ".join(
+    def threshold_line(ts, sep=", "):
+        return sep.join(
             f"{k} {v:.2f}"
             if not isinstance(v, dict)
             else f"{k} " + "/".join(f"{x:.2f}" for x in v.values())
@@ -634,11 +634,13 @@ def main(argv=None) -> int:
         f"{AIM_FALSE_ALARMS_PER_IMAGE['handgun']:g} (handguns) or "
         f"{AIM_FALSE_ALARMS_PER_IMAGE['razor']:g} (razor blade) false alarms per negative "
         f"image (thresholds of the folds {'/'.join(bags)}: "
-        + "; ".join(
-            f"{obj} {v if v != 'second' else other[VOTING[obj]] + ' (second look)'} "
-            + "/".join(f"{x:.2f}" for x in ts.values())
-            for obj, per_voting in aim_thresholds.items()
-            for v, ts in per_voting.items()
+        + threshold_line(
+            {
+                f"{obj} {v if v != 'second' else other[VOTING[obj]] + ' (second look)'}": ts
+                for obj, per_voting in aim_thresholds.items()
+                for v, ts in per_voting.items()
+            },
+            sep="; ",
         )
         + "):",
         "",

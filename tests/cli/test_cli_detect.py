@@ -44,6 +44,15 @@ def _train_args(tmp_path, seed):
     )
 
 
+def _rejects(capsys, args, option, bad_values, message):
+    """Each of `bad_values` after `option` ends `args` with an argparse usage error that
+    names the option and says `message`."""
+    for bad in bad_values:
+        with pytest.raises(SystemExit):
+            main([*args, option, bad])
+        assert f"{option}: {message}" in capsys.readouterr().err
+
+
 def test_rotation_voting_boxes_a_quarter_turned_object(tmp_path, capsys):
     crop = _elongated_crop()
     model = train_aism([crop], TrainConfig(rotations=(0.0,), codebook_size=150))
@@ -87,10 +96,7 @@ def test_min_support_filters_by_distinct_keypoints(tmp_path, capsys):
     assert main([*args, "10"]) == 0
     strict = json.loads(capsys.readouterr().out)
     assert strict["boxes"][0] == every["boxes"][0]
-    for bad in ("0", "-3", "two"):
-        with pytest.raises(SystemExit):
-            main([*args, bad])
-        assert "--min-support: expected an integer >= 1" in capsys.readouterr().err
+    _rejects(capsys, args[:-1], "--min-support", ("0", "-3", "two"), "expected an integer >= 1")
 
 
 def test_optical_density_model_from_the_train_command(tmp_path, capsys):
@@ -140,10 +146,8 @@ def test_train_clutter_copies_over_the_scenes_background(tmp_path, capsys):
         main(
             ["train", "--object", "thing", str(crops), "--out", str(plain), "--clutter-copies", "1"]
         )
-    for bad in ("-1", "two"):
-        with pytest.raises(SystemExit):
-            main([*train, "--out", str(plain), "--clutter-copies", bad])
-        assert "--clutter-copies: expected an integer >= 0" in capsys.readouterr().err
+    train += ["--out", str(plain)]
+    _rejects(capsys, train, "--clutter-copies", ("-1", "two"), "expected an integer >= 0")
 
 
 def test_upscale_finds_a_small_object_trained_at_a_larger_size(tmp_path, capsys):
@@ -165,14 +169,8 @@ def test_upscale_finds_a_small_object_trained_at_a_larger_size(tmp_path, capsys)
     assert len(out["boxes"]) >= 1
     assert float(iou(np.array(out["boxes"][0]), truth)) > 0.5
     assert max(out["boxes"][0]) <= 200  # in the scene's own pixels
-    for bad in ("0.5", "two", "nan"):
-        with pytest.raises(SystemExit):
-            main([*detect, "--upscale", bad])
-        assert "--upscale: expected a number >= 1" in capsys.readouterr().err
-    for bad in ("0", "-3", "big"):
-        with pytest.raises(SystemExit):
-            main([*train, "--object-size", bad])
-        assert "--object-size: expected a number > 0" in capsys.readouterr().err
+    _rejects(capsys, detect, "--upscale", ("0.5", "two", "nan"), "expected a number >= 1")
+    _rejects(capsys, train, "--object-size", ("0", "-3", "big"), "expected a number > 0")
 
 
 def test_contrast_threshold_and_keypoint_box(tmp_path, capsys):
@@ -206,11 +204,7 @@ def test_contrast_threshold_and_keypoint_box(tmp_path, capsys):
     # The rule is linear in W: halfway is the mean of none and all the way (for the
     # object's box, which lies inside the image: boxes are clipped to it afterwards).
     np.testing.assert_allclose(boxes["0.5"][0], (boxes["0"][0] + boxes["1"][0]) / 2, atol=0.11)
-    for bad in ("1.5", "-0.1", "nan", "half"):
-        with pytest.raises(SystemExit):
-            main([*detect, "--keypoint-box", bad])
-        assert "--keypoint-box: expected a number in [0, 1]" in capsys.readouterr().err
-    for bad in ("0", "-0.02", "low"):
-        with pytest.raises(SystemExit):
-            main([*train, "--contrast-threshold", bad])
-        assert "--contrast-threshold: expected a number > 0" in capsys.readouterr().err
+    bad = ("1.5", "-0.1", "nan", "half")
+    _rejects(capsys, detect, "--keypoint-box", bad, "expected a number in [0, 1]")
+    bad = ("0", "-0.02", "low")
+    _rejects(capsys, train, "--contrast-threshold", bad, "expected a number > 0")

@@ -51,7 +51,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import dataclasses
     import json
     import pathlib
 
@@ -71,21 +70,16 @@ def run(args: argparse.Namespace) -> int:
             image, cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB
         )
     model = load(args.model)
-    config = DetectConfig()
-    changes = {}
-    if args.threshold is not None:
-        changes["threshold"] = args.threshold
-    if args.max_side is not None:
-        changes["max_side"] = args.max_side
-    if args.upscale is not None:
-        changes["upscale"] = args.upscale
-    if args.rotation_voting:
-        changes["rotation_voting"] = True
-    if args.min_support is not None:
-        changes["min_support"] = args.min_support
-    if args.keypoint_box is not None:
-        changes["keypoint_box_weight"] = args.keypoint_box
-    config = dataclasses.replace(config, **changes)
+    # Options left out keep DetectConfig's defaults.
+    given = {
+        "threshold": args.threshold,
+        "max_side": args.max_side,
+        "upscale": args.upscale,
+        "rotation_voting": args.rotation_voting or None,
+        "min_support": args.min_support,
+        "keypoint_box_weight": args.keypoint_box,
+    }
+    config = DetectConfig(**{k: v for k, v in given.items() if v is not None})
     dets = detect(model, image, config)
     result = {
         "boxes": [[round(float(v), 1) for v in b] for b in dets.boxes],
