@@ -15,10 +15,10 @@ For each threat (handgun, razor blade):
   training on a few of them; test bags whose threat comes from a training crop are
   skipped, so every scored threat comes from a held-out crop.
 - Score threshold: the one of highest F1 (mean over a_o > 0.3, 0.4, 0.5) on development
-  bags (their good- and bad-pose views, seeds below the test seeds) together with further
-  views of the threat-free bags (not used as negatives), where every detection is a false
-  alarm. The detector settings (`train_config`, `DETECT`) were chosen on the same
-  development bags.
+  bags (`N_DEV_BAGS`, their good- and bad-pose views, seeds below the test seeds) together
+  with further views of threat-free bags (not used as negatives), where every detection is
+  a false alarm. The detector settings (`train_config`, `DETECT`, `MIN_SUPPORT`,
+  `N_TRAIN_BAGS`) were chosen on the same development bags.
 - Test: twin bags (`make_bag`, seeds disjoint from those above) with the threat at a random
   3D pose. The stage angle is scanned (`STAGE_SCAN`) and a view where the threat's
   visibility (projected area relative to face-on, `xrayjax.sim.visibility`) is highest is
@@ -93,16 +93,31 @@ def train_config(kind: str, small: bool) -> TrainConfig:
 
 # The twin's magnification varies by less than 10% across a bag: a narrow scale range.
 DETECT = DetectConfig(threshold=0.0, scale_range=(0.75, 1.35), bandwidth=0.08, match_distance=0.5)
+# Fewest distinct keypoints supporting a detection (`DetectConfig.min_support`). On the eight
+# development bags the razor blade's development F1 was 0.33 / 0.34 / 0.34 at 3 / 4 / 5
+# (0.26 at 1); the handgun's was the same at 1 and 3.
+MIN_SUPPORT = {"handgun": 1, "razor_blade": 4}
+
+
+def detect_config(kind: str) -> DetectConfig:
+    return dataclasses.replace(DETECT, min_support=MIN_SUPPORT[kind])
+
+
 GDXRAY_SERIES = {"handgun": "B0049", "razor_blade": "B0051"}
 # Bag seeds: threat-free bags from 1001; development bags (settings and score threshold
 # chosen on them) from 2001 / 3001; test bags from 2101 / 3101.
 SEEDS = {"negative": 1000, "handgun": 2100, "razor_blade": 3100}
-# Training bags (threat in clutter, procedural textures only) from 5001 / 6001; the razor
-# blade gets none (they lowered its development F1 from 0.19 to 0.08; the handgun's rose
-# from 0.33 to 0.40).
+# Training bags (threat in clutter, procedural textures only) from 5001 / 6001. The razor
+# blade's: on the eight development bags (floor 4) 0, 2, 3 and 4 of them gave development
+# F1 0.26, 0.34, 0.33 and 0.33 (on the three bags used before, none had been best).
 TRAIN_SEEDS = {"handgun": 5000, "razor_blade": 6000}
-N_TRAIN_BAGS = {"handgun": 4, "razor_blade": 0}
+N_TRAIN_BAGS = {"handgun": 4, "razor_blade": 2}
 DEV_SEEDS = {"handgun": 2000, "razor_blade": 3000}
+N_DEV_BAGS = 8
+# Threat-free bags: NEGATIVE_BAGS give training negatives and calibration views; the further
+# CALIBRATION_BAGS only calibration views (three each).
+NEGATIVE_BAGS = 2
+CALIBRATION_BAGS = 3
 POSE_MAX_DISTANCE = 0.7
 
 
@@ -189,7 +204,7 @@ def bag_views(model, kind, source, rig, first_seed, n_bags, proto_textures):
                     "visibility": float(vis[i]),
                     "image": image,
                     "gt": gt,
-                    "detections": detect(model, image, DETECT),
+                    "detections": detect(model, image, detect_config(kind)),
                 }
             )
         log(f"{kind}: bag {seed}: {time.time() - t0:.0f} s")
@@ -237,9 +252,9 @@ def run_kind(kind, source, rig, negatives, calibration, args, report, figures):
     proto_textures = [np.asarray(s.texture[0]) for s in slabs]
 
     # Score threshold, chosen on development bags and threat-free calibration views.
-    n_dev = 1 if args.small else 3
+    n_dev = 1 if args.small else N_DEV_BAGS
     dev, dev_skipped = bag_views(model, kind, source, rig, DEV_SEEDS[kind], n_dev, proto_textures)
-    calib = [detect(model, image, DETECT) for image in calibration]
+    calib = [detect(model, image, detect_config(kind)) for image in calibration]
     threshold, dev_f1 = choose_threshold(dev, calib)
     log(f"{kind}: threshold {threshold:.2f} (development F1 {dev_f1:.2f})")
 
@@ -365,22 +380,25 @@ def main(argv=None) -> int:
     )
     t_start = time.time()
     rig = sim.Rig()
-    # Threat-free bags: three views each as negatives, three further views for the threshold.
-    n_neg = 1 if args.small else 2
+    # Threat-free bags: three views each as negatives, three further views for the threshold;
+    # then bags with three views each for the threshold alone.
+    n_neg = 1 if args.small else NEGATIVE_BAGS
+    n_calib = 0 if args.small else CALIBRATION_BAGS
     negatives, calibration = [], []
-    for i in range(n_neg):
+    for i in range(n_neg + n_calib):
         bag = sim.make_bag(jax.random.key(SEEDS["negative"] + i), threat=None, textures=source)
-        for j, gamma in enumerate((0.0, 30.0, 60.0, 90.0, 120.0, 150.0)):
+        gammas = (0.0, 30.0, 60.0, 90.0, 120.0, 150.0) if i < n_neg else (15.0, 75.0, 135.0)
+        for j, gamma in enumerate(gammas):
             image = np.asarray(
                 sim.render(bag, rig, np.deg2rad(gamma), jax.random.key(100 * i + j), quantize=True)
             )
-            (negatives if j % 2 == 0 else calibration).append(image)
+            (negatives if i < n_neg and j % 2 == 0 else calibration).append(image)
     log(f"{len(negatives)} negative and {len(calibration)} calibration views")
     report: dict = {
         "textures": source,
         "small": bool(args.small),
         "rig": {"image_shape": list(rig.image_shape), "binning": rig.binning},
-        "detect_config": dataclasses.asdict(DETECT),
+        "detect_config": {k: dataclasses.asdict(detect_config(k)) for k in sim.THREATS},
         "n_negative_views": len(negatives),
         "n_calibration_views": len(calibration),
     }
@@ -436,14 +454,20 @@ def main(argv=None) -> int:
         + ", ".join(f"({g:g}, {t:g})" for g, t in TRAIN_POSES)
         + " degrees"
         + (
-            ", and (handgun only) the threat in clutter: the good-pose views of "
-            f"{min(2, N_TRAIN_BAGS['handgun']) if args.small else N_TRAIN_BAGS['handgun']} "
-            "training bags cut tightly to its box"
+            ", and the threat in clutter: the good-pose views of "
+            + " and ".join(
+                f"{min(2, N_TRAIN_BAGS[k]) if args.small else N_TRAIN_BAGS[k]} training bags "
+                f"({k.replace('_', ' ')})"
+                for k in sim.THREATS
+            )
+            + " cut tightly to its box"
             if source == "procedural"
             else ""
         )
         + "; each with in-plane rotations every 30 degrees and mirrored; threat-free "
-        "bags as negatives. Pose classes: GP (visibility >= 0.9), D, DE (< 0.6) of "
+        "bags as negatives. Detections need "
+        + " and ".join(f"{MIN_SUPPORT[k]} ({k.replace('_', ' ')})" for k in sim.THREATS)
+        + " distinct supporting keypoints. Pose classes: GP (visibility >= 0.9), D, DE (< 0.6) of "
         "`pose_state`; the estimate is that of the nearest reference pose (eq. 1, set "
         f"distance <= {POSE_MAX_DISTANCE}, else ND) among the twin renders of the threat alone "
         "at stage angles 0-80 degrees (front) and 180-260 degrees (back), whose states are:",

@@ -31,15 +31,17 @@ REFERENCE_GAMMAS = tuple(float(g) for g in (*range(0, 90, 10), *range(180, 270, 
 SCAN_STEP_DEG = 10.0
 SCAN_TILTS_DEG = (-20.0, -10.0, 0.0, 10.0, 20.0)
 # Settings and training recipe of paper_repro/aism_twin.py (chosen there on development
-# bags): training bags with the handgun in clutter (seeds from 5001), threat-free bags as
-# negatives (seeds from 1001). The score thresholds were chosen on the development bags of
-# paper_repro/active_twin.py (F1 of the Q-active inspection with validation; handgun among
-# 2, 3 and 3.95, the single-view choice of aism_twin; razor blade among 0, 0.5, 0.75, 1
-# and 1.5): the single-view choice need not suit an inspection over several views.
+# bags): training bags with the threat in clutter (seeds from 5001 / 6001), threat-free bags
+# as negatives (seeds from 1001), the support floor per threat. The score thresholds were
+# chosen on the development bags of paper_repro/active_twin.py (F1 of the Q-active
+# inspection with validation; handgun among 2, 3 and 3.95; razor blade among 0, 0.3, 0.5,
+# 0.6, 0.75, 1 and 1.5, with F1 60.0 / 60.0 / 60.0 / 70.0 / 84.2 / 88.9 / 75.0): the
+# single-view choice need not suit an inspection over several views.
 DETECT = DetectConfig(threshold=0.0, scale_range=(0.75, 1.35), bandwidth=0.08, match_distance=0.5)
+MIN_SUPPORT = {"handgun": 1, "razor_blade": 4}
 SCORE_THRESHOLD = {"handgun": 2.0, "razor_blade": 1.0}
 TRAIN_SEEDS = {"handgun": 5000, "razor_blade": 6000}
-N_TRAIN_BAGS = {"handgun": 4, "razor_blade": 0}
+N_TRAIN_BAGS = {"handgun": 4, "razor_blade": 2}
 NEGATIVE_SEED = 1000
 POSE_MAX_DISTANCE = 0.7
 
@@ -51,7 +53,8 @@ def _log(message: str) -> None:
 @dataclasses.dataclass
 class TwinSystem:
     """Everything an inspection on the twin needs: the rig, the AISM model, the reference
-    poses (eq. 1), the state diagram and its learned Q matrix, and the score threshold."""
+    poses (eq. 1), the state diagram and its learned Q matrix, the score threshold and the
+    detection settings (threshold 0: the inspection applies `threshold`)."""
 
     kind: str
     rig: sim.Rig
@@ -60,6 +63,7 @@ class TwinSystem:
     diagram: StateDiagram
     q: np.ndarray
     threshold: float
+    detect_config: DetectConfig = DETECT
 
 
 def _alone(kind: str) -> sim.Scene:
@@ -219,7 +223,14 @@ def twin_system(kind: str = "handgun", quick: bool = False, verbose: bool = Fals
         f"{int(result.iterations)} sweeps ({time.time() - t0:.0f} s with the stage scans)"
     )
     return TwinSystem(
-        kind, rig, model, references, diagram, np.asarray(result.q), SCORE_THRESHOLD[kind]
+        kind,
+        rig,
+        model,
+        references,
+        diagram,
+        np.asarray(result.q),
+        SCORE_THRESHOLD[kind],
+        dataclasses.replace(DETECT, min_support=MIN_SUPPORT[kind]),
     )
 
 
@@ -249,7 +260,7 @@ class BagViews:
                 if self.bag.threat is not None
                 else None
             )
-            d = detect(self.system.model, image, DETECT)
+            d = detect(self.system.model, image, self.system.detect_config)
             self._views[angle] = (image, np.asarray(rig.projection(g)), truth, d)
         return self._views[angle]
 
