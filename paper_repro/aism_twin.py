@@ -18,7 +18,7 @@ For each threat (handgun, razor blade):
   bags (`N_DEV_BAGS`, their good- and bad-pose views, seeds below the test seeds) together
   with further views of threat-free bags (not used as negatives), where every detection is
   a false alarm. The detector settings (`train_config`, `DETECT`, `MIN_SUPPORT`,
-  `N_TRAIN_BAGS`) were chosen on the same development bags.
+  `KEYPOINT_BOX`, `N_TRAIN_BAGS`) were chosen on the same development bags.
 - Test: twin bags (`make_bag`, seeds disjoint from those above) with the threat at a random
   3D pose. The stage angle is scanned (`STAGE_SCAN`) and a view where the threat's
   visibility (projected area relative to face-on, `xrayjax.sim.visibility`) is highest is
@@ -97,10 +97,18 @@ DETECT = DetectConfig(threshold=0.0, scale_range=(0.75, 1.35), bandwidth=0.08, m
 # development bags the razor blade's development F1 was 0.33 / 0.34 / 0.34 at 3 / 4 / 5
 # (0.26 at 1); the handgun's was the same at 1 and 3.
 MIN_SUPPORT = {"handgun": 1, "razor_blade": 4}
+# Boxes moved towards the extent of their supporting keypoints (`keypoint_box_weight`): the
+# mean of the votes' boxes mixes the rotated training views and is too square. Mean IoU of
+# the handgun's 16 true detections on the development bags' good-pose views: 0.663 / 0.680 /
+# 0.694 / 0.704 / 0.714 at 0 / 0.35 / 0.6 / 0.8 / 1 (the same detections at every weight).
+# The razor blade's gained nothing from it before.
+KEYPOINT_BOX = {"handgun": 1.0, "razor_blade": 0.0}
 
 
 def detect_config(kind: str) -> DetectConfig:
-    return dataclasses.replace(DETECT, min_support=MIN_SUPPORT[kind])
+    return dataclasses.replace(
+        DETECT, min_support=MIN_SUPPORT[kind], keypoint_box_weight=KEYPOINT_BOX[kind]
+    )
 
 
 GDXRAY_SERIES = {"handgun": "B0049", "razor_blade": "B0051"}
@@ -467,7 +475,9 @@ def main(argv=None) -> int:
         + "; each with in-plane rotations every 30 degrees and mirrored; threat-free "
         "bags as negatives. Detections need "
         + " and ".join(f"{MIN_SUPPORT[k]} ({k.replace('_', ' ')})" for k in sim.THREATS)
-        + " distinct supporting keypoints. Pose classes: GP (visibility >= 0.9), D, DE (< 0.6) of "
+        + " distinct supporting keypoints; boxes moved "
+        + " and ".join(f"{KEYPOINT_BOX[k]:g} ({k.replace('_', ' ')})" for k in sim.THREATS)
+        + " of the way towards their supporting keypoints' extent. Pose classes: GP (visibility >= 0.9), D, DE (< 0.6) of "
         "`pose_state`; the estimate is that of the nearest reference pose (eq. 1, set "
         f"distance <= {POSE_MAX_DISTANCE}, else ND) among the twin renders of the threat alone "
         "at stage angles 0-80 degrees (front) and 180-260 degrees (back), whose states are:",

@@ -31,12 +31,17 @@ REFERENCE_GAMMAS = tuple(float(g) for g in (*range(0, 90, 10), *range(180, 270, 
 SCAN_STEP_DEG = 10.0
 SCAN_TILTS_DEG = (-20.0, -10.0, 0.0, 10.0, 20.0)
 # Settings and training recipe of paper_repro/aism_twin.py (chosen there on development
-# bags): training bags with the threat in clutter (seeds from 5001 / 6001), threat-free bags
-# as negatives (seeds from 1001), the support floor per threat. The score thresholds were
-# chosen on the development bags of paper_repro/active_twin.py (F1 of the Q-active
-# inspection with validation; handgun among 2, 3 and 3.95; razor blade among 0, 0.3, 0.5,
-# 0.6, 0.75, 1 and 1.5, with F1 60.0 / 60.0 / 60.0 / 70.0 / 84.2 / 88.9 / 75.0): the
-# single-view choice need not suit an inspection over several views.
+# bags): training bags with the threat in clutter (seeds from 5001 / 6001), threat-free
+# bags as negatives (seeds from 1001), the support floor per threat. Not its handgun
+# boxes moved towards their supporting keypoints (aism_twin's KEYPOINT_BOX): they fit one
+# view better but move with the keypoints that support them, so they agree less across
+# views (on the development bags of paper_repro/active_twin.py the 90th percentile of d1
+# between true detections rose from 30.5 to 38.4 px, and d0 of false alarms on the test
+# bags fell from 76.6 to 29.2 px). The score thresholds were chosen on those development
+# bags (F1 of the Q-active inspection with validation; handgun among 2, 3, 3.05 and 3.95,
+# with F1 100 / 100 / 100 / 88.9, 2 kept; razor blade among 0, 0.3, 0.5, 0.6, 0.75, 1 and
+# 1.5, with F1 60.0 / 60.0 / 60.0 / 70.0 / 84.2 / 88.9 / 75.0): the single-view choice
+# need not suit an inspection over several views.
 DETECT = DetectConfig(threshold=0.0, scale_range=(0.75, 1.35), bandwidth=0.08, match_distance=0.5)
 MIN_SUPPORT = {"handgun": 1, "razor_blade": 4}
 SCORE_THRESHOLD = {"handgun": 2.0, "razor_blade": 1.0}
@@ -161,10 +166,10 @@ def scan_states(scene, rig, states=STATES) -> np.ndarray:
 
 
 def twin_system(kind: str = "handgun", quick: bool = False, verbose: bool = False) -> TwinSystem:
-    """Train the detector on twin renders of the threat alone (and, for the handgun, in the
-    clutter of training bags; threat-free bags as negatives: the recipe and score threshold
-    of paper_repro/aism_twin.py), render the reference poses, learn the transition model
-    from stage scans of the threat and the Q matrix from it.
+    """Train the detector on twin renders of the threat alone and in the clutter of training
+    bags (threat-free bags as negatives: the recipe and support floor of
+    paper_repro/aism_twin.py), render the reference poses, learn the transition model from
+    stage scans of the threat and the Q matrix from it.
 
     **Arguments:**
 
