@@ -101,13 +101,19 @@ MIN_SUPPORT = {"handgun": 1, "razor_blade": 4}
 # mean of the votes' boxes mixes the rotated training views and is too square. Mean IoU of
 # the handgun's 16 true detections on the development bags' good-pose views: 0.663 / 0.680 /
 # 0.694 / 0.704 / 0.714 at 0 / 0.35 / 0.6 / 0.8 / 1 (the same detections at every weight).
-# The razor blade's gained nothing from it before.
-KEYPOINT_BOX = {"handgun": 1.0, "razor_blade": 0.0}
+# The razor blade's gained nothing from it before. With GDXray textures the handgun's
+# development F1 fell from 0.17 to 0.10 at weight 1 (keypoints of the real clutter join its
+# modes and widen their extent), so there the boxes stay the votes' mean.
+KEYPOINT_BOX = {
+    "procedural": {"handgun": 1.0, "razor_blade": 0.0},
+    "gdxray": {"handgun": 0.0, "razor_blade": 0.0},
+}
 
 
-def detect_config(kind: str) -> DetectConfig:
+def detect_config(kind: str, source: str) -> DetectConfig:
+    """The detection settings for a threat with the given textures."""
     return dataclasses.replace(
-        DETECT, min_support=MIN_SUPPORT[kind], keypoint_box_weight=KEYPOINT_BOX[kind]
+        DETECT, min_support=MIN_SUPPORT[kind], keypoint_box_weight=KEYPOINT_BOX[source][kind]
     )
 
 
@@ -212,7 +218,7 @@ def bag_views(model, kind, source, rig, first_seed, n_bags, proto_textures):
                     "visibility": float(vis[i]),
                     "image": image,
                     "gt": gt,
-                    "detections": detect(model, image, detect_config(kind)),
+                    "detections": detect(model, image, detect_config(kind, source)),
                 }
             )
         log(f"{kind}: bag {seed}: {time.time() - t0:.0f} s")
@@ -262,7 +268,7 @@ def run_kind(kind, source, rig, negatives, calibration, args, report, figures):
     # Score threshold, chosen on development bags and threat-free calibration views.
     n_dev = 1 if args.small else N_DEV_BAGS
     dev, dev_skipped = bag_views(model, kind, source, rig, DEV_SEEDS[kind], n_dev, proto_textures)
-    calib = [detect(model, image, detect_config(kind)) for image in calibration]
+    calib = [detect(model, image, detect_config(kind, source)) for image in calibration]
     threshold, dev_f1 = choose_threshold(dev, calib)
     log(f"{kind}: threshold {threshold:.2f} (development F1 {dev_f1:.2f})")
 
@@ -406,7 +412,7 @@ def main(argv=None) -> int:
         "textures": source,
         "small": bool(args.small),
         "rig": {"image_shape": list(rig.image_shape), "binning": rig.binning},
-        "detect_config": {k: dataclasses.asdict(detect_config(k)) for k in sim.THREATS},
+        "detect_config": {k: dataclasses.asdict(detect_config(k, source)) for k in sim.THREATS},
         "n_negative_views": len(negatives),
         "n_calibration_views": len(calibration),
     }
@@ -476,7 +482,7 @@ def main(argv=None) -> int:
         "bags as negatives. Detections need "
         + " and ".join(f"{MIN_SUPPORT[k]} ({k.replace('_', ' ')})" for k in sim.THREATS)
         + " distinct supporting keypoints; boxes moved "
-        + " and ".join(f"{KEYPOINT_BOX[k]:g} ({k.replace('_', ' ')})" for k in sim.THREATS)
+        + " and ".join(f"{KEYPOINT_BOX[source][k]:g} ({k.replace('_', ' ')})" for k in sim.THREATS)
         + " of the way towards their supporting keypoints' extent. Pose classes: GP (visibility >= 0.9), D, DE (< 0.6) of "
         "`pose_state`; the estimate is that of the nearest reference pose (eq. 1, set "
         f"distance <= {POSE_MAX_DISTANCE}, else ND) among the twin renders of the threat alone "
