@@ -51,6 +51,12 @@ NEGATIVE_SEED = 1000
 POSE_MAX_DISTANCE = 0.7
 
 
+def _detect_config(kind: str) -> DetectConfig:
+    """The twin system's detection settings for `kind` (threshold 0: the inspection applies
+    the system's score threshold)."""
+    return dataclasses.replace(DETECT, min_support=MIN_SUPPORT[kind])
+
+
 def _log(message: str) -> None:
     print(f"[{time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
 
@@ -235,7 +241,7 @@ def twin_system(kind: str = "handgun", quick: bool = False, verbose: bool = Fals
         diagram,
         np.asarray(result.q),
         SCORE_THRESHOLD[kind],
-        dataclasses.replace(DETECT, min_support=MIN_SUPPORT[kind]),
+        _detect_config(kind),
     )
 
 
