@@ -2,22 +2,8 @@
 images: the pasted object's box and transmission, the visibility and avoid rules, and the
 `None` that makes the caller draw again."""
 
-import importlib.util
-
 import numpy as np
 import pytest
-
-from xrayjax.cli._cmd_repro import paper_repro_dir
-
-
-@pytest.fixture(scope="module")
-def aism_gdxray():
-    spec = importlib.util.spec_from_file_location(
-        "aism_gdxray_under_test", paper_repro_dir() / "aism_gdxray.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _crop():

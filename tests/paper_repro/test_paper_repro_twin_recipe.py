@@ -3,23 +3,11 @@ the twin system (`xrayjax.active.twin_system`, used by `active_twin.py` and `xra
 must train and detect with the same ones (its boxes stay the votes' mean: see its notes)."""
 
 import dataclasses
-import importlib.util
 
 import pytest
 
 from xrayjax import sim
 from xrayjax.active import _twin
-from xrayjax.cli._cmd_repro import paper_repro_dir
-
-
-@pytest.fixture(scope="module")
-def aism_twin():
-    spec = importlib.util.spec_from_file_location(
-        "aism_twin_under_test", paper_repro_dir() / "aism_twin.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.mark.parametrize(
