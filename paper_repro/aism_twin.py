@@ -169,6 +169,11 @@ def pick_views(vis: np.ndarray, highest: bool) -> list[int]:
     return good_views(vis, np.asarray(STAGE_SCAN), VIEWS_PER_CLASS, highest, MIN_SEPARATION_DEG)
 
 
+def per_threat(value) -> str:
+    """`value(kind)` of each threat, named: "4 (handgun) and 2 (razor blade)"."""
+    return " and ".join(f"{value(k)} ({k.replace('_', ' ')})" for k in sim.THREATS)
+
+
 def detections_above(d, threshold):
     keep = d.scores >= threshold
     return d.boxes[keep], d.scores[keep]
@@ -191,6 +196,7 @@ def bag_views(model, kind, source, rig, first_seed, n_bags, proto_textures):
     seeds from `first_seed + 1`; returns (views, bags skipped for holding a training threat).
     Each view: seed, pose, stage angle, visibility, image, ground-truth box, `Detections`."""
     scan = np.deg2rad(np.asarray(STAGE_SCAN))
+    config = detect_config(kind, source)
     views, skipped, bags, seed = [], 0, 0, first_seed
     t0 = time.time()
     while bags < n_bags:
@@ -218,7 +224,7 @@ def bag_views(model, kind, source, rig, first_seed, n_bags, proto_textures):
                     "visibility": float(vis[i]),
                     "image": image,
                     "gt": gt,
-                    "detections": detect(model, image, detect_config(kind, source)),
+                    "detections": detect(model, image, config),
                 }
             )
         log(f"{kind}: bag {seed}: {time.time() - t0:.0f} s")
@@ -469,10 +475,10 @@ def main(argv=None) -> int:
         + " degrees"
         + (
             ", and the threat in clutter: the good-pose views of "
-            + " and ".join(
-                f"{min(2, N_TRAIN_BAGS[k]) if args.small else N_TRAIN_BAGS[k]} training bags "
-                f"({k.replace('_', ' ')})"
-                for k in sim.THREATS
+            + per_threat(
+                lambda k: (
+                    f"{min(2, N_TRAIN_BAGS[k]) if args.small else N_TRAIN_BAGS[k]} training bags"
+                )
             )
             + " cut tightly to its box"
             if source == "procedural"
@@ -480,11 +486,12 @@ def main(argv=None) -> int:
         )
         + "; each with in-plane rotations every 30 degrees and mirrored; threat-free "
         "bags as negatives. Detections need "
-        + " and ".join(f"{MIN_SUPPORT[k]} ({k.replace('_', ' ')})" for k in sim.THREATS)
+        + per_threat(lambda k: MIN_SUPPORT[k])
         + " distinct supporting keypoints; boxes moved "
-        + " and ".join(f"{KEYPOINT_BOX[source][k]:g} ({k.replace('_', ' ')})" for k in sim.THREATS)
-        + " of the way towards their supporting keypoints' extent. Pose classes: GP (visibility >= 0.9), D, DE (< 0.6) of "
-        "`pose_state`; the estimate is that of the nearest reference pose (eq. 1, set "
+        + per_threat(lambda k: f"{KEYPOINT_BOX[source][k]:g}")
+        + " of the way towards their supporting keypoints' extent. Pose classes: GP "
+        "(visibility >= 0.9), D, DE (< 0.6) of `pose_state`; the estimate is that of the "
+        "nearest reference pose (eq. 1, set "
         f"distance <= {POSE_MAX_DISTANCE}, else ND) among the twin renders of the threat alone "
         "at stage angles 0-80 degrees (front) and 180-260 degrees (back), whose states are:",
         "",
