@@ -3,31 +3,36 @@
 For each threat (handgun, razor blade):
 
 - Training: the threat alone is rendered by the twin (`xrayjax.sim.render` of a scene that
-  holds only the threat) face-on and turned on the stage and tilted (`TRAIN_POSES`); each
+  holds only the threat) face-on and turned on the stage and tilted (`train_poses`); each
   render, cut around the threat's box, is a training crop, with in-plane rotated and
   mirrored copies (`TrainConfig.rotations`, `flip`). Threat-free twin bags are the
   negatives. With procedural textures, further training crops show the threat inside
-  clutter (as GDXray's B0079 does): the good-pose views of `N_TRAIN_BAGS` training bags
-  (seeds disjoint from the development and test bags), cut tightly around the threat's box
-  (a crop with cluttered border counts as all object). The threat is the procedural one (`procedural_threat`) without GDXray; with
-  `--textures gdxray` (or `auto` and `$XRAYJAX_GDXRAY` set) it is the slab made from real
-  training crops (`gdxray_threat`: B0049 for the handgun, B0051 for the razor blade),
-  training on a few of them; test bags whose threat comes from a training crop are
-  skipped, so every scored threat comes from a held-out crop.
+  clutter (as GDXray's B0079 does): the good-pose views of the training bags (seeds
+  disjoint from the development and test bags), cut tightly around the threat's box (a
+  crop with cluttered border counts as all object). The threat is the procedural one
+  (`procedural_threat`) without GDXray; with `--textures gdxray` (or `auto` and
+  `$XRAYJAX_GDXRAY` set) it is the slab made from real training crops (`gdxray_threat`:
+  B0049 for the handgun, B0051 for the razor blade), training on a few of them; test bags
+  whose threat comes from a training crop are skipped, so every scored threat comes from
+  a held-out crop.
 - Score threshold: the one of highest F1 (mean over a_o > 0.3, 0.4, 0.5) on development
   bags (`N_DEV_BAGS`, their good- and bad-pose views, seeds below the test seeds) together
   with further views of threat-free bags (not used as negatives), where every detection is
-  a false alarm. The detector settings (`train_config`, `DETECT`, `MIN_SUPPORT`,
-  `KEYPOINT_BOX`, `N_TRAIN_BAGS`) were chosen on the same development bags.
+  a false alarm. The detector's recipe (`RECIPE`, from `xrayjax.active.twin_recipe`,
+  shared with the twin system: training settings, clutter training bags, detection
+  settings, support floor) and the single-view `KEYPOINT_BOX` were chosen on the same
+  development bags.
 - Test: twin bags (`make_bag`, seeds disjoint from those above) with the threat at a random
   3D pose. The stage angle is scanned (`STAGE_SCAN`) and a view where the threat's
   visibility (projected area relative to face-on, `xrayjax.sim.visibility`) is highest is
   a good pose, where it is lowest (near edge-on) a bad pose; `VIEWS_PER_CLASS` views of
-  each class, `MIN_SEPARATION_DEG` apart on the stage. `detect` runs on each view; Pr / Re / F1 at a_o > 0.3, 0.4, 0.5 (`xrayjax.evaluation.evaluate`) per pose
-  class against the twin's exact threat box (`threat_box`).
+  each class, `MIN_SEPARATION_DEG` apart on the stage. `detect` runs on each view; Pr / Re
+  / F1 at a_o > 0.3, 0.4, 0.5 (`xrayjax.evaluation.evaluate`) per pose class against the
+  twin's exact threat box (`threat_box`).
 - Pose: reference poses (`xrayjax.detection.reference_poses`) rendered by the twin at
-  `REFERENCE_GAMMAS`; each true detection's pose class (GP / D / DE of `pose_state`) is
-  estimated (eq. 1) and compared with the class of its view's true visibility.
+  the recipe's `reference_gammas`; each true detection's pose class (GP / D / DE of
+  `pose_state`) is estimated (eq. 1) and compared with the class of its view's true
+  visibility.
 
 Writes `paper_repro/results/aism_twin.md`, `.csv`, `.json` and the figure `aism_twin.png`
 (procedural textures: twin images only). With GDXray textures the tables go to
@@ -50,11 +55,10 @@ import jax
 import numpy as np
 
 from xrayjax import sim
-from xrayjax.active import clutter_crops, good_views, twin_reference_poses
+from xrayjax.active import clutter_crops, good_views, twin_recipe, twin_reference_poses
 from xrayjax.data import GDXray
 from xrayjax.detection import (
     DetectConfig,
-    TrainConfig,
     crop_around,
     detect,
     pose_state,
@@ -64,39 +68,17 @@ from xrayjax.evaluation import evaluate, format_table, iou_matrix
 
 THETAS = (0.3, 0.4, 0.5)
 RESULTS = pathlib.Path(__file__).resolve().parent / "results"
-# Training renders of the threat alone: (stage angle, tilt) in degrees from face-on.
-TRAIN_POSES = ((0.0, 0.0), (25.0, 0.0), (45.0, 0.0), (0.0, 20.0), (0.0, -20.0))
-# Reference poses: front and back (mirror image) of the threat, face-on to near edge-on.
-REFERENCE_GAMMAS = tuple(float(g) for g in (*range(0, 90, 10), *range(180, 270, 10)))
 # Stage scan of every test bag (degrees), and the views kept per pose class.
 STAGE_SCAN = tuple(float(g) for g in range(0, 360, 10))
 VIEWS_PER_CLASS = 2
 MIN_SEPARATION_DEG = 60.0
 
 
-def train_config(kind: str, small: bool) -> TrainConfig:
-    """Training settings (chosen on development bags whose seeds precede the test seeds).
-
-    The razor blade is faint (a thin sheet of steel): a lower SIFT contrast threshold finds
-    keypoints on it. The handgun's SIFT features are those of the optical density
-    (`TrainConfig.optical_density`: development F1 0.67 against 0.55 on the gray levels).
-    """
-    return TrainConfig(
-        object_size=None,  # twin renders share the test images' pixel scale
-        rotations=tuple(float(a) for a in range(0, 360, 30)),
-        flip=True,
-        codebook_size=1500,
-        contrast_threshold=0.02 if kind == "razor_blade" else 0.04,
-        optical_density=kind == "handgun",
-    )
-
-
-# The twin's magnification varies by less than 10% across a bag: a narrow scale range.
-DETECT = DetectConfig(threshold=0.0, scale_range=(0.75, 1.35), bandwidth=0.08, match_distance=0.5)
-# Fewest distinct keypoints supporting a detection (`DetectConfig.min_support`). On the eight
-# development bags the razor blade's development F1 was 0.33 / 0.34 / 0.34 at 3 / 4 / 5
-# (0.26 at 1); the handgun's was the same at 1 and 3.
-MIN_SUPPORT = {"handgun": 1, "razor_blade": 4}
+# The twin detector's recipe per threat (`xrayjax.active.twin_recipe`: training renders and
+# settings, clutter training bags, negatives, detection settings and support floor, reference
+# poses), shared with the twin system of active_twin.py and `xrayjax demo`; chosen on this
+# script's development bags (the figures are in its docstring).
+RECIPE = {kind: twin_recipe(kind) for kind in sim.THREATS}
 # Boxes moved towards the extent of their supporting keypoints (`keypoint_box_weight`): the
 # mean of the votes' boxes mixes the rotated training views and is too square. Mean IoU of
 # the handgun's 16 true detections on the development bags' good-pose views: 0.663 / 0.680 /
@@ -111,28 +93,30 @@ KEYPOINT_BOX = {
 
 
 def detect_config(kind: str, source: str) -> DetectConfig:
-    """The detection settings for a threat with the given textures."""
-    return dataclasses.replace(
-        DETECT, min_support=MIN_SUPPORT[kind], keypoint_box_weight=KEYPOINT_BOX[source][kind]
-    )
+    """The recipe's detection settings for a threat with the given textures, with the
+    single-view keypoint box (`KEYPOINT_BOX`)."""
+    return dataclasses.replace(RECIPE[kind].detect, keypoint_box_weight=KEYPOINT_BOX[source][kind])
 
 
 GDXRAY_SERIES = {"handgun": "B0049", "razor_blade": "B0051"}
-# Bag seeds: threat-free bags from 1001; development bags (settings and score threshold
-# chosen on them) from 2001 / 3001; test bags from 2101 / 3101.
-SEEDS = {"negative": 1000, "handgun": 2100, "razor_blade": 3100}
-# Training bags (threat in clutter, procedural textures only) from 5001 / 6001. The razor
-# blade's: on the eight development bags (floor 4) 0, 2, 3 and 4 of them gave development
-# F1 0.26, 0.34, 0.33 and 0.33 (on the three bags used before, none had been best).
-TRAIN_SEEDS = {"handgun": 5000, "razor_blade": 6000}
-N_TRAIN_BAGS = {"handgun": 4, "razor_blade": 2}
+# Bag seeds: development bags (settings and score threshold chosen on them) from 2001 /
+# 3001; test bags from 2101 / 3101. Training bags (threat in clutter, procedural textures
+# only): the recipe's `clutter_seeds`.
+SEEDS = {"handgun": 2100, "razor_blade": 3100}
 DEV_SEEDS = {"handgun": 2000, "razor_blade": 3000}
 N_DEV_BAGS = 8
-# Threat-free bags: NEGATIVE_BAGS give training negatives and calibration views; the further
-# CALIBRATION_BAGS only calibration views (three each).
-NEGATIVE_BAGS = 2
+# Threat-free bags: those of the recipe's `negative_seeds` (the same for both threats) give
+# training negatives and calibration views; CALIBRATION_BAGS further bags (the next seeds)
+# only calibration views (three each).
+NEGATIVE_SEEDS = RECIPE["handgun"].negative_seeds
 CALIBRATION_BAGS = 3
-POSE_MAX_DISTANCE = 0.7
+
+
+def clutter_seeds(kind: str, small: bool) -> tuple[int, ...]:
+    """Seeds of the threat's training bags in clutter (the recipe's; at most 2 in the quick
+    run)."""
+    seeds = RECIPE[kind].clutter_seeds
+    return seeds[:2] if small else seeds
 
 
 def log(message: str) -> None:
@@ -256,15 +240,13 @@ def run_kind(kind, source, rig, negatives, calibration, args, report, figures):
     key = jax.random.key(10 + SEEDS[kind])
     for slab in slabs:
         scene = threat_alone(slab, kind)
-        for gamma, tilt in TRAIN_POSES:
+        for gamma, tilt in RECIPE[kind].train_poses:
             key, sub = jax.random.split(key)
             image, box, _ = render_alone(scene, rig, gamma, tilt, sub)
             crops.append(crop_around(image, box))
     if source == "procedural":
-        n_train = min(2, N_TRAIN_BAGS[kind]) if args.small else N_TRAIN_BAGS[kind]
-        first = TRAIN_SEEDS[kind] + 1
-        crops += clutter_crops(kind, rig, range(first, first + n_train))
-    train_cfg = train_config(kind, args.small)
+        crops += clutter_crops(kind, rig, clutter_seeds(kind, args.small))
+    train_cfg = RECIPE[kind].train
     t0 = time.time()
     model = train_aism(crops, train_cfg, negatives=negatives)
     train_s = time.time() - t0
@@ -278,13 +260,16 @@ def run_kind(kind, source, rig, negatives, calibration, args, report, figures):
     threshold, dev_f1 = choose_threshold(dev, calib)
     log(f"{kind}: threshold {threshold:.2f} (development F1 {dev_f1:.2f})")
 
-    # Reference poses: the most face-on training threat alone at REFERENCE_GAMMAS (those
-    # where it shows SIFT keypoints).
+    # Reference poses: the most face-on training threat alone at the recipe's
+    # `reference_gammas` (those where it shows SIFT keypoints).
     ref_scene = max(
         (threat_alone(slab, kind) for slab in slabs),
         key=lambda sc: float(np.sum(sim.line_integrals(sc, rig, 0.0, only_threat=True) > 0.05)),
     )
-    refs = twin_reference_poses(ref_scene, rig, model, REFERENCE_GAMMAS, POSE_MAX_DISTANCE)
+    recipe = RECIPE[kind]
+    refs = twin_reference_poses(
+        ref_scene, rig, model, recipe.reference_gammas, recipe.pose_max_distance
+    )
 
     # Set distance of the strongest detection on each threat-free calibration view: what
     # "no pose" has to tell apart.
@@ -350,7 +335,7 @@ def run_kind(kind, source, rig, negatives, calibration, args, report, figures):
     vis_of = {p: [v["visibility"] for v in test if v["pose"] == p] for p in per_class}
     report[kind] = {
         "training_threats": names,
-        "train_poses_deg": [list(p) for p in TRAIN_POSES],
+        "train_poses_deg": [list(p) for p in RECIPE[kind].train_poses],
         "train_config": train_cfg.to_json(),
         "n_training_crops": len(crops),
         "train_s": train_s,
@@ -359,7 +344,7 @@ def run_kind(kind, source, rig, negatives, calibration, args, report, figures):
         "n_development_bags": n_dev,
         "development_seeds": sorted({v["seed"] for v in dev}),
         "references": refs.rows(),
-        "pose_max_distance": POSE_MAX_DISTANCE,
+        "pose_max_distance": RECIPE[kind].pose_max_distance,
         "pose_distance_threat_free": free_distances,
         "n_bags": n_bags,
         "test_seeds": sorted({v["seed"] for v in test}),
@@ -402,11 +387,13 @@ def main(argv=None) -> int:
     rig = sim.Rig()
     # Threat-free bags: three views each as negatives, three further views for the threshold;
     # then bags with three views each for the threshold alone.
-    n_neg = 1 if args.small else NEGATIVE_BAGS
+    n_neg = 1 if args.small else len(NEGATIVE_SEEDS)
     n_calib = 0 if args.small else CALIBRATION_BAGS
+    last = NEGATIVE_SEEDS[-1]
+    bag_seeds = NEGATIVE_SEEDS[:n_neg] + tuple(range(last + 1, last + 1 + n_calib))
     negatives, calibration = [], []
-    for i in range(n_neg + n_calib):
-        bag = sim.make_bag(jax.random.key(SEEDS["negative"] + i), threat=None, textures=source)
+    for i, seed in enumerate(bag_seeds):
+        bag = sim.make_bag(jax.random.key(seed), threat=None, textures=source)
         gammas = (0.0, 30.0, 60.0, 90.0, 120.0, 150.0) if i < n_neg else (15.0, 75.0, 135.0)
         for j, gamma in enumerate(gammas):
             image = np.asarray(
@@ -447,8 +434,8 @@ def main(argv=None) -> int:
         f"{report['handgun']['n_bags']} test bags per threat; of each bag's stage scan (10 degree "
         f"steps) the {VIEWS_PER_CLASS} views of highest threat visibility (good pose) and the "
         f"{VIEWS_PER_CLASS} of lowest (bad pose, near edge-on), at least "
-        f"{MIN_SEPARATION_DEG:.0f} degrees apart, are scored; score threshold: the one of best F1 on "
-        "development bags and threat-free views; "
+        f"{MIN_SEPARATION_DEG:.0f} degrees apart, are scored; score threshold: the one of best "
+        "F1 on development bags and threat-free views; "
         f"{'--small run; ' if args.small else ''}runtime {report['runtime_s']:.0f} s.",
         "",
         format_table(tables),
@@ -471,28 +458,25 @@ def main(argv=None) -> int:
     lines += [
         "",
         "Training: the threat alone rendered at (stage angle, tilt) "
-        + ", ".join(f"({g:g}, {t:g})" for g, t in TRAIN_POSES)
+        + ", ".join(f"({g:g}, {t:g})" for g, t in RECIPE["handgun"].train_poses)
         + " degrees"
         + (
             ", and the threat in clutter: the good-pose views of "
-            + per_threat(
-                lambda k: (
-                    f"{min(2, N_TRAIN_BAGS[k]) if args.small else N_TRAIN_BAGS[k]} training bags"
-                )
-            )
+            + per_threat(lambda k: f"{len(clutter_seeds(k, args.small))} training bags")
             + " cut tightly to its box"
             if source == "procedural"
             else ""
         )
         + "; each with in-plane rotations every 30 degrees and mirrored; threat-free "
         "bags as negatives. Detections need "
-        + per_threat(lambda k: MIN_SUPPORT[k])
+        + per_threat(lambda k: RECIPE[k].detect.min_support)
         + " distinct supporting keypoints; boxes moved "
         + per_threat(lambda k: f"{KEYPOINT_BOX[source][k]:g}")
         + " of the way towards their supporting keypoints' extent. Pose classes: GP "
         "(visibility >= 0.9), D, DE (< 0.6) of `pose_state`; the estimate is that of the "
-        "nearest reference pose (eq. 1, set "
-        f"distance <= {POSE_MAX_DISTANCE}, else ND) among the twin renders of the threat alone "
+        "nearest reference pose (eq. 1, set distance <= "
+        f"{RECIPE['handgun'].pose_max_distance}, else ND) among the twin renders of the "
+        "threat alone "
         "at stage angles 0-80 degrees (front) and 180-260 degrees (back), whose states are:",
         "",
     ]

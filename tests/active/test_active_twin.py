@@ -37,3 +37,26 @@ def test_bag_views_detect_with_the_systems_support_floor(razor_system):
     np.testing.assert_allclose(d.boxes, again.boxes)
     np.testing.assert_allclose(d.scores, again.scores)
     assert views.get(170.0 + 360.0)[3] is d and views.angles == [170.0]
+
+
+def test_twin_system_trains_and_detects_with_its_recipe(razor_system):
+    recipe = active.twin_recipe("razor_blade", quick=True)
+    assert razor_system.model.config == recipe.train
+    assert razor_system.detect_config == recipe.detect
+    assert razor_system.references.library.max_distance == recipe.pose_max_distance
+
+
+def test_quick_recipe_trains_less_and_detects_the_same():
+    for kind in sim.THREATS:
+        full, quick = active.twin_recipe(kind), active.twin_recipe(kind, quick=True)
+        assert quick.detect == full.detect
+        assert full.train_poses[: len(quick.train_poses)] == quick.train_poses
+        assert len(quick.train.rotations) < len(full.train.rotations)
+        assert quick.train.codebook_size < full.train.codebook_size
+        assert quick.clutter_seeds == quick.negative_seeds == ()
+        assert full.clutter_seeds and full.negative_seeds
+
+
+def test_twin_recipe_rejects_an_unknown_threat():
+    with pytest.raises(ValueError, match="kind: expected one of"):
+        active.twin_recipe("knife")

@@ -1,35 +1,40 @@
-"""`paper_repro/aism_twin.py` chooses the twin detector's settings on its development bags;
-the twin system (`xrayjax.active.twin_system`, used by `active_twin.py` and `xrayjax demo`)
-must train and detect with the same ones (its boxes stay the votes' mean: see its notes)."""
+"""`paper_repro/aism_twin.py` chooses the twin detector's recipe on its development bags; it
+and the twin system (`xrayjax.active.twin_system`, used by `active_twin.py` and `xrayjax
+demo`) both take it from `xrayjax.active.twin_recipe` (the system's boxes stay the votes'
+mean: see the recipe's notes)."""
 
 import dataclasses
 
 import pytest
 
-from xrayjax import sim
-from xrayjax.active import _twin
+from xrayjax import active, sim
 
 
-@pytest.mark.parametrize(
-    "name",
-    [
-        "TRAIN_POSES",
-        "REFERENCE_GAMMAS",
-        "TRAIN_SEEDS",
-        "N_TRAIN_BAGS",
-        "MIN_SUPPORT",
-        "POSE_MAX_DISTANCE",
-        "DETECT",
-    ],
-)
-def test_twin_system_has_the_settings_of_aism_twin(aism_twin, name):
-    assert getattr(_twin, name) == getattr(aism_twin, name)
+@pytest.mark.parametrize("kind", sim.THREATS)
+def test_aism_twin_trains_and_detects_with_the_twin_recipe(aism_twin, kind):
+    recipe = active.twin_recipe(kind)
+    assert aism_twin.RECIPE[kind] == recipe
+    single_view = aism_twin.detect_config(kind, "procedural")
+    assert dataclasses.replace(single_view, keypoint_box_weight=0.0) == recipe.detect
+    assert aism_twin.NEGATIVE_SEEDS == recipe.negative_seeds
+    assert aism_twin.clutter_seeds(kind, small=False) == recipe.clutter_seeds
 
 
-def test_twin_system_detects_as_aism_twin_but_for_the_keypoint_box(aism_twin):
-    assert _twin.NEGATIVE_SEED == aism_twin.SEEDS["negative"]
+def test_aism_twin_bags_are_disjoint(aism_twin):
+    """Training, negative, calibration, development and test bags of the procedural run
+    (one seed each, no bag skipped) never share a seed."""
+    last = aism_twin.NEGATIVE_SEEDS[-1]
+    threat_free = set(aism_twin.NEGATIVE_SEEDS) | set(
+        range(last + 1, last + 1 + aism_twin.CALIBRATION_BAGS)
+    )
+    groups = [threat_free]
     for kind in sim.THREATS:
-        single_view = aism_twin.detect_config(kind, "procedural")
-        assert dataclasses.replace(single_view, keypoint_box_weight=0.0) == _twin._detect_config(
-            kind
-        )
+        dev = aism_twin.DEV_SEEDS[kind]
+        test = aism_twin.SEEDS[kind]
+        groups += [
+            set(aism_twin.clutter_seeds(kind, small=False)),
+            set(range(dev + 1, dev + 1 + aism_twin.N_DEV_BAGS)),
+            set(range(test + 1, test + 9)),
+        ]
+    assert all(groups)
+    assert len(set().union(*groups)) == sum(len(g) for g in groups)

@@ -32,10 +32,12 @@ from ._qlearning import (
 )
 from ._twin import (
     BagViews as BagViews,
+    TwinRecipe as TwinRecipe,
     TwinSystem as TwinSystem,
     clutter_crops as clutter_crops,
     good_views as good_views,
     inspect_bag as inspect_bag,
+    twin_recipe as twin_recipe,
     twin_reference_poses as twin_reference_poses,
     twin_system as twin_system,
 )

@@ -23,38 +23,105 @@ from xrayjax.detection import (
 from ._diagram import ACTIONS_DEG, STATES, StateDiagram, state_diagram, transition_counts
 from ._inspection import InspectionConfig, InspectionResult, inspect
 
-# Training renders of the threat alone: (stage angle, tilt) in degrees from face-on.
-TRAIN_POSES = ((0.0, 0.0), (25.0, 0.0), (45.0, 0.0), (0.0, 20.0), (0.0, -20.0))
-# Reference poses (eq. 1): front and back of the threat, face-on to near edge-on.
-REFERENCE_GAMMAS = tuple(float(g) for g in (*range(0, 90, 10), *range(180, 270, 10)))
 # Stage scans of the threat alone for the transition model: 10 degree steps at these tilts.
 SCAN_STEP_DEG = 10.0
 SCAN_TILTS_DEG = (-20.0, -10.0, 0.0, 10.0, 20.0)
-# Settings and training recipe of paper_repro/aism_twin.py (chosen there on development
-# bags): training bags with the threat in clutter (seeds from 5001 / 6001), threat-free
-# bags as negatives (seeds from 1001), the support floor per threat. Not its handgun
-# boxes moved towards their supporting keypoints (aism_twin's KEYPOINT_BOX): they fit one
-# view better but move with the keypoints that support them, so they agree less across
-# views (on the development bags of paper_repro/active_twin.py the 90th percentile of d1
-# between true detections rose from 30.5 to 38.4 px, and d0 of false alarms on the test
-# bags fell from 76.6 to 29.2 px). The score thresholds were chosen on those development
-# bags (F1 of the Q-active inspection with validation; handgun among 2, 3, 3.05 and 3.95,
-# with F1 100 / 100 / 100 / 88.9, 2 kept; razor blade among 0, 0.3, 0.5, 0.6, 0.75, 1 and
-# 1.5, with F1 60.0 / 60.0 / 60.0 / 70.0 / 84.2 / 88.9 / 75.0): the single-view choice
-# need not suit an inspection over several views.
-DETECT = DetectConfig(threshold=0.0, scale_range=(0.75, 1.35), bandwidth=0.08, match_distance=0.5)
-MIN_SUPPORT = {"handgun": 1, "razor_blade": 4}
+# The twin system's score thresholds, chosen on the development bags of
+# paper_repro/active_twin.py (F1 of the Q-active inspection with validation; handgun among 2,
+# 3, 3.05 and 3.95, with F1 100 / 100 / 100 / 88.9, 2 kept; razor blade among 0, 0.3, 0.5,
+# 0.6, 0.75, 1 and 1.5, with F1 60.0 / 60.0 / 60.0 / 70.0 / 84.2 / 88.9 / 75.0): the
+# single-view choice need not suit an inspection over several views.
 SCORE_THRESHOLD = {"handgun": 2.0, "razor_blade": 1.0}
-TRAIN_SEEDS = {"handgun": 5000, "razor_blade": 6000}
-N_TRAIN_BAGS = {"handgun": 4, "razor_blade": 2}
-NEGATIVE_SEED = 1000
+# Reference poses (eq. 1): front and back of the threat, face-on to near edge-on; "no pose"
+# above this set distance.
+REFERENCE_GAMMAS = tuple(float(g) for g in (*range(0, 90, 10), *range(180, 270, 10)))
 POSE_MAX_DISTANCE = 0.7
 
 
-def _detect_config(kind: str) -> DetectConfig:
-    """The twin system's detection settings for `kind` (threshold 0: the inspection applies
-    the system's score threshold)."""
-    return dataclasses.replace(DETECT, min_support=MIN_SUPPORT[kind])
+@dataclasses.dataclass(frozen=True)
+class TwinRecipe:
+    """How the twin detector of one threat is trained and run (`twin_recipe`).
+
+    - `kind`: "handgun" or "razor_blade".
+    - `train_poses`: (stage angle, tilt) in degrees from face-on of the training renders of
+      the threat alone.
+    - `train`: the training settings (`TrainConfig`); `detect`: the detection settings
+      (`DetectConfig`, threshold 0: callers apply their own score threshold).
+    - `clutter_seeds`: seeds of the training bags whose good-pose views, cut tightly to the
+      threat's box, are further training crops (`clutter_crops`).
+    - `negative_seeds`: seeds of the threat-free bags whose views are the negatives.
+    - `reference_gammas`: stage angles (degrees) of the reference poses (eq. 1), front and
+      back of the threat, face-on to near edge-on; `pose_max_distance`: the set distance
+      above which `estimate_pose` says "no pose".
+    """
+
+    kind: str
+    train_poses: tuple[tuple[float, float], ...]
+    train: TrainConfig
+    detect: DetectConfig
+    clutter_seeds: tuple[int, ...]
+    negative_seeds: tuple[int, ...]
+    reference_gammas: tuple[float, ...]
+    pose_max_distance: float
+
+
+def twin_recipe(kind: str, quick: bool = False) -> TwinRecipe:
+    """The twin detector's recipe for `kind`, as paper_repro/aism_twin.py chose it on its
+    development bags (their figures are in its notes):
+
+    - training renders of the threat alone face-on, turned on the stage to 25 and 45
+      degrees and tilted by +-20 degrees, each with in-plane rotations every 30 degrees and
+      mirrored, a codebook of 1500 words; the razor blade (a faint sheet of steel) at SIFT
+      contrast threshold 0.02, the handgun at 0.04 on the optical density (development F1
+      0.67 against 0.55 on the gray levels);
+    - training crops of the threat in clutter from 4 (handgun) or 2 (razor blade) training
+      bags (razor blade development F1 0.26 / 0.34 / 0.33 / 0.33 with 0 / 2 / 3 / 4), and
+      the views of 2 threat-free bags as negatives;
+    - a narrow scale range (the twin's magnification varies by less than 10% across a
+      bag), a kernel of 0.08 of the object size, match distance 0.5; detections need 1
+      (handgun) or 4 (razor blade) distinct supporting keypoints (razor blade development F1
+      0.26 / 0.33 / 0.34 / 0.34 at 1 / 3 / 4 / 5; the handgun's the same at 1 and 3);
+    - reference poses every 10 degrees over 0-80 (front) and 180-260 degrees (back), "no
+      pose" above set distance 0.7.
+
+    The boxes stay the votes' mean: aism_twin's single-view handgun boxes, moved towards
+    their supporting keypoints (`DetectConfig.keypoint_box_weight`), fit one view better but
+    move with the keypoints that support them, so they agree less across views (on the
+    development bags of paper_repro/active_twin.py the 90th percentile of d1 between true
+    detections rose from 30.5 to 38.4 px, and d0 of false alarms on the test bags fell from
+    76.6 to 29.2 px).
+
+    `quick`: the first three training poses, rotations every 60 degrees, 500 words, no
+    training bags and no negatives (for demos and tests; a much weaker detector).
+    """
+    if kind not in SCORE_THRESHOLD:
+        raise ValueError(f"kind: expected one of {tuple(SCORE_THRESHOLD)}, got {kind!r}")
+    poses = ((0.0, 0.0), (25.0, 0.0), (45.0, 0.0), (0.0, 20.0), (0.0, -20.0))
+    first = {"handgun": 5001, "razor_blade": 6001}[kind]
+    n_bags = {"handgun": 4, "razor_blade": 2}[kind]
+    return TwinRecipe(
+        kind=kind,
+        train_poses=poses[:3] if quick else poses,
+        train=TrainConfig(
+            object_size=None,  # twin renders share the test images' pixel scale
+            rotations=tuple(float(a) for a in range(0, 360, 60 if quick else 30)),
+            flip=True,
+            codebook_size=500 if quick else 1500,
+            contrast_threshold=0.02 if kind == "razor_blade" else 0.04,
+            optical_density=kind == "handgun",
+        ),
+        detect=DetectConfig(
+            threshold=0.0,
+            scale_range=(0.75, 1.35),
+            bandwidth=0.08,
+            match_distance=0.5,
+            min_support={"handgun": 1, "razor_blade": 4}[kind],
+        ),
+        clutter_seeds=() if quick else tuple(range(first, first + n_bags)),
+        negative_seeds=() if quick else (1000, 1001),
+        reference_gammas=REFERENCE_GAMMAS,
+        pose_max_distance=POSE_MAX_DISTANCE,
+    )
 
 
 def _log(message: str) -> None:
@@ -74,7 +141,7 @@ class TwinSystem:
     diagram: StateDiagram
     q: np.ndarray
     threshold: float
-    detect_config: DetectConfig = DETECT
+    detect_config: DetectConfig
 
 
 def _alone(kind: str) -> sim.Scene:
@@ -147,10 +214,10 @@ def twin_reference_poses(
     )
 
 
-def _negatives(rig, n_bags: int) -> list[np.ndarray]:
+def _negatives(rig, seeds) -> list[np.ndarray]:
     images = []
-    for i in range(n_bags):
-        bag = sim.make_bag(jax.random.key(NEGATIVE_SEED + i), threat=None, textures="procedural")
+    for i, seed in enumerate(seeds):
+        bag = sim.make_bag(jax.random.key(seed), threat=None, textures="procedural")
         for j, gamma in enumerate((0.0, 60.0, 120.0)):
             key = jax.random.key(100 * i + 2 * j)
             images.append(np.asarray(sim.render(bag, rig, np.deg2rad(gamma), key, quantize=True)))
@@ -172,46 +239,36 @@ def scan_states(scene, rig, states=STATES) -> np.ndarray:
 
 
 def twin_system(kind: str = "handgun", quick: bool = False, verbose: bool = False) -> TwinSystem:
-    """Train the detector on twin renders of the threat alone and in the clutter of training
-    bags (threat-free bags as negatives: the recipe and support floor of
-    paper_repro/aism_twin.py), render the reference poses, learn the transition model from
-    stage scans of the threat and the Q matrix from it.
+    """Train the detector of `twin_recipe(kind, quick)` on twin renders of the threat alone
+    and in the clutter of training bags (threat-free bags as negatives), render the
+    reference poses, learn the transition model from stage scans of the threat and the Q
+    matrix from it.
 
     **Arguments:**
 
     - `kind`: "handgun" or "razor_blade".
-    - `quick`: fewer training renders, rotations and codebook entries, no training views in
-      clutter and no negatives (for demos and tests; a much weaker detector).
+    - `quick`: the recipe's quick variant: fewer training renders, rotations and codebook
+      entries, no training views in clutter and no negatives (for demos and tests; a much
+      weaker detector).
     - `verbose`: report the stages and their times on standard error.
 
     **Returns:** a `TwinSystem`.
     """
-    if kind not in SCORE_THRESHOLD:
-        raise ValueError(f"kind: expected one of {tuple(SCORE_THRESHOLD)}, got {kind!r}")
+    recipe = twin_recipe(kind, quick)
     log = _log if verbose else (lambda message: None)
     rig = sim.Rig()
     scene = _alone(kind)
     t0 = time.time()
     crops = []
     key = jax.random.key(7)
-    for gamma, tilt in TRAIN_POSES[:3] if quick else TRAIN_POSES:
+    for gamma, tilt in recipe.train_poses:
         key, sub = jax.random.split(key)
         image, box, _ = _render(scene, rig, gamma, tilt, sub)
         crops.append(crop_around(image, box))
     n_alone = len(crops)
-    if not quick:
-        first = TRAIN_SEEDS[kind] + 1
-        crops += clutter_crops(kind, rig, range(first, first + N_TRAIN_BAGS[kind]))
-    config = TrainConfig(
-        object_size=None,
-        rotations=tuple(float(a) for a in range(0, 360, 60 if quick else 30)),
-        flip=True,
-        codebook_size=500 if quick else 1500,
-        contrast_threshold=0.02 if kind == "razor_blade" else 0.04,
-        optical_density=kind == "handgun",
-    )
-    negatives = None if quick else _negatives(rig, 2)
-    model = train_aism(crops, config, negatives=negatives)
+    crops += clutter_crops(kind, rig, recipe.clutter_seeds)
+    negatives = _negatives(rig, recipe.negative_seeds) or None
+    model = train_aism(crops, recipe.train, negatives=negatives)
     log(
         f"detector: {n_alone} twin renders of the {kind} alone and {len(crops) - n_alone} in "
         f"clutter, {0 if negatives is None else len(negatives)} negative views; "
@@ -219,7 +276,9 @@ def twin_system(kind: str = "handgun", quick: bool = False, verbose: bool = Fals
     )
 
     t0 = time.time()
-    references = twin_reference_poses(scene, rig, model)
+    references = twin_reference_poses(
+        scene, rig, model, recipe.reference_gammas, recipe.pose_max_distance
+    )
     counts = transition_counts(
         scan_states(scene, rig),
         SCAN_STEP_DEG,
@@ -241,7 +300,7 @@ def twin_system(kind: str = "handgun", quick: bool = False, verbose: bool = Fals
         diagram,
         np.asarray(result.q),
         SCORE_THRESHOLD[kind],
-        _detect_config(kind),
+        recipe.detect,
     )
 
 
