@@ -39,9 +39,12 @@ all bags, their backgrounds its negatives and its calibration images). The pisto
 development split. The aim's operating point (at most one false alarm per image) is
 reported beside the tables: both votings of the main model joined (`join_detections`: the
 main voting's detections, then those of the other voting, with the floor
-`SECOND_LOOK_MIN_SUPPORT`, that none of them covers), each calibrated the same way at
-the rate `AIM_FALSE_ALARMS_PER_IMAGE` of each object (the join and the rates chosen on the
-development composites: the two votings miss different revolvers).
+`SECOND_LOOK_MIN_SUPPORT`, that none of them covers), for the handguns then the main voting
+once more at the lower floor `THIRD_LOOK_MIN_SUPPORT`, and for them the boxes of one
+object fused, weighted by their supporting keypoints (`AIM_FUSED`); each look calibrated
+the same way at the rate `AIM_FALSE_ALARMS_PER_IMAGE` of each object (the looks, the
+fusion and the rates chosen on the development composites: the two votings miss
+different revolvers, and thin side and top views have few keypoints).
 
 Voting (`VOTING`, chosen on the development composites): rotation-aware
 (`DetectConfig.rotation_voting`) for the handguns, scale-only for the razor blade. The
@@ -129,6 +132,17 @@ RAZOR_UPSCALE = 2.0
 # 6, 8, 10, 12 and 15: the most revolvers found, then the fewest false alarms; the razor
 # blade keeps its floor, the join changed nothing for it there).
 SECOND_LOOK_MIN_SUPPORT = {"handgun": 8, "razor": MIN_SUPPORT["razor"]}
+# The aim's operating point then joins the handguns' main voting once more, at this lower
+# support floor: thin side and top views of the revolver have too few keypoints for the main
+# floor (chosen on the development composites: 116 -> 118 of 120 revolvers at a_o > 0.3,
+# 0.13 false alarms per image, at most one in any image). Not for the razor blade.
+THIRD_LOOK_MIN_SUPPORT = {"handgun": 3}
+# Whether the aim's looks fuse the boxes of one object, weighted by their distinct
+# supporting keypoints (`join_detections` with supports), rather than keep the first look's
+# box (chosen on the development composites: the revolver's main voting and second look,
+# 114 -> 116 of 120 at a_o > 0.3, 103 -> 102 at a_o > 0.5, false alarms 2 -> 0; the razor
+# blade's 105 -> 106 at a_o > 0.3 but 91 -> 79 at a_o > 0.5, so not for it).
+AIM_FUSED = {"handgun": True, "razor": False}
 # Handgun models: SIFT on the optical density (`TrainConfig.optical_density`; chosen on the
 # development composites in the folds: a gun over clutter keeps its edges). Not for the
 # razor blade, whose faint blade loses its keypoints there.
@@ -179,12 +193,14 @@ def composite(bag: np.ndarray, crop: np.ndarray, size: float, rng: np.random.Gen
     return np.round(out).astype(np.uint8), box
 
 
-def drop_dont_care(dets: Detections, ignore: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Detections that do not overlap any `ignore` box (IoU > 0.1)."""
+def drop_dont_care(dets: Detections, ignore: np.ndarray) -> tuple[np.ndarray, ...]:
+    """`(boxes, scores, distinct support)` of the detections that do not overlap any
+    `ignore` box (IoU > 0.1)."""
+    found = dets.boxes, dets.scores, dets.distinct_support()
     if ignore.shape[0] == 0 or dets.boxes.shape[0] == 0:
-        return dets.boxes, dets.scores
+        return found
     keep = np.asarray(iou_matrix(dets.boxes, ignore)).max(axis=1) <= 0.1
-    return dets.boxes[keep], dets.scores[keep]
+    return tuple(a[keep] for a in found)
 
 
 def rotated_copies(image: np.ndarray, angles) -> list[np.ndarray]:
@@ -297,6 +313,13 @@ def main(argv=None) -> int:
         c["second"] = dataclasses.replace(
             c[other[VOTING[obj]]], min_support=SECOND_LOOK_MIN_SUPPORT[obj]
         )
+    for obj, floor in THIRD_LOOK_MIN_SUPPORT.items():
+        configs[obj]["third"] = dataclasses.replace(configs[obj][VOTING[obj]], min_support=floor)
+    # The aim's looks of each object, in the order they are joined.
+    aim_looks = {
+        obj: [VOTING[obj], "second", *(["third"] if "third" in c else [])]
+        for obj, c in configs.items()
+    }
     report: dict = {
         "seed": args.seed,
         "voting": VOTING,
@@ -350,10 +373,19 @@ def main(argv=None) -> int:
             ignore=[scenes[s][1] for s in names] if ignore_pistols else None,
         ).threshold
 
-    def above(pair, t):
-        """The `(boxes, scores)` pair's detections scoring at least `t`."""
-        b, s = pair
+    def above(found, t):
+        """`(boxes, scores)` of the `(boxes, scores, support)` detections scoring at least
+        `t`."""
+        b, s = found[:2]
         return b[s >= t], s[s >= t]
+
+    def look_name(obj, look):
+        """How the report names an aim look."""
+        names = {
+            "second": f"{other[VOTING[obj]]} (second look)",
+            "third": f"{VOTING[obj]} (third look)",
+        }
+        return names.get(look, look)
 
     def at_zero(voting, obj="handgun"):
         return dataclasses.replace(configs[obj][voting], threshold=0.0)
@@ -379,50 +411,64 @@ def main(argv=None) -> int:
         }
         main = VOTING[obj]
         aim = {
-            v: {
+            look: {
                 b: calibrated(
                     models[b][main],
                     [calibration_scenes[b]],
                     ignore_pistols,
-                    v,
+                    look,
                     obj,
                     rate=AIM_FALSE_ALARMS_PER_IMAGE[obj],
                 )
                 for b in bags
             }
-            for v in (main, "second")
+            for look in aim_looks[obj]
         }
         thresholds_used[obj], other_thresholds[obj] = t[main], t[other[main]]
         aim_thresholds[obj] = aim
         return t, aim
 
-    def second_look(models, obj, name, image, dets):
-        """The main model's detections on `image` with the other voting and the second
-        look's floor (`configs[obj]["second"]`); `dets`, those of `models[name]` by voting,
-        are reused where they are the same."""
-        main, second = VOTING[obj], other[VOTING[obj]]
-        if (
-            models[name][main] is models[name][second]
-            and configs[obj]["second"] == configs[obj][second]
-        ):
-            return dets[second]
-        return detect(models[name][main], image, at_zero("second", obj))
+    def further_looks(models, obj, name, image, dets):
+        """The main model's detections on `image` with the aim's further looks
+        (`configs[obj]["second"]`, `["third"]`), added to `dets`, those of `models[name]` by
+        voting, which are reused where they are the same."""
+        main = VOTING[obj]
+        for look in aim_looks[obj][1:]:
+            same = [
+                v
+                for v in variants
+                if models[name][main] is models[name][v] and configs[obj][look] == configs[obj][v]
+            ]
+            dets[look] = (
+                dets[same[0]] if same else detect(models[name][main], image, at_zero(look, obj))
+            )
+        return dets
 
-    def joined(main_dets, other_dets, obj, name, t_aim):
+    def joined(found, obj, name, t_aim):
         """The aim's operating point on one image: the main voting's detections at its aim
-        threshold, joined by those of the other voting with the same model at its own
-        (`join_detections`)."""
-        (b1, s1), (b2, s2) = (
-            above(d, t_aim[v][name]) for d, v in ((main_dets, VOTING[obj]), (other_dets, "second"))
-        )
-        boxes, scores, _ = join_detections(b1, s1, b2, s2, configs[obj][VOTING[obj]].merge_iou)
-        return boxes, scores
+        threshold, joined by those of each further look of the same model at its own
+        (`join_detections`; with `AIM_FUSED[obj]` the boxes of one object fused by their
+        support)."""
+
+        def at_aim(look):
+            keep = found[look][1] >= t_aim[look][name]
+            return tuple(a[keep] for a in found[look])
+
+        b, s, p = at_aim(aim_looks[obj][0])
+        for look in aim_looks[obj][1:]:
+            b2, s2, p2 = at_aim(look)
+            fuse = (p, p2) if AIM_FUSED[obj] else (None, None)
+            merge_iou = configs[obj][VOTING[obj]].merge_iou
+            b, s, _, p = join_detections(b, s, b2, s2, merge_iou, *fuse)
+            if p is None:
+                p = np.zeros(b.shape[0])
+        return b, s
 
     def score_composites(models, obj, crops, size_range, drop_pistol, n_draw, prefix, t, t_aim):
         """Test crops composited into the bags in turn, each scored by its bag's fold models
         `models[bag][voting]` with every voting: the tables of the main and the other voting
         at the fold thresholds `t[voting][bag]`, the main sweep, and the table of the main
-        model's two votings joined at the aim's fold thresholds `t_aim[...][bag]`
+        model's looks joined at the aim's fold thresholds `t_aim[look][bag]`
         (`joined`). A crop and size for which the bag has no place (`composite`) are drawn
         again."""
         main, other_voting = VOTING[obj], other[VOTING[obj]]
@@ -441,16 +487,16 @@ def main(argv=None) -> int:
                 raise RuntimeError(f"no place found in bag {name} for a test crop")
             image, box = placed
             found = {v: detect(models[name][v], image, at_zero(v, obj)) for v in variants}
-            found["second"] = second_look(models, obj, name, image, found)
+            found = further_looks(models, obj, name, image, found)
             found = {
-                k: drop_dont_care(d, pistol) if drop_pistol else (d.boxes, d.scores)
+                k: drop_dont_care(d, pistol if drop_pistol else np.zeros((0, 4)))
                 for k, d in found.items()
             }
             for v in variants:
-                dets[v].append(found[v])
+                dets[v].append(found[v][:2])
             kept["main"].append(above(found[main], t[main][name]))
             kept["other"].append(above(found[other_voting], t[other_voting][name]))
-            kept["aim"].append(joined(found[main], found["second"], obj, name, t_aim))
+            kept["aim"].append(joined(found, obj, name, t_aim))
             gts.append(box[None, :])
             if i < n_draw:
                 draw(figures / f"{prefix}_composite_{i}.png", image, *kept["main"][-1], gts[-1])
@@ -501,12 +547,12 @@ def main(argv=None) -> int:
     for held in bags:
         image, boxes = scenes[held]
         found = {v: detect(handgun[held][v], image, at_zero(v)) for v in variants}
-        found["second"] = second_look(handgun, "handgun", held, image, found)
-        found = {k: (d.boxes, d.scores) for k, d in found.items()}
+        found = further_looks(handgun, "handgun", held, image, found)
+        found = {k: drop_dont_care(d, np.zeros((0, 4))) for k, d in found.items()}
         for v in variants:
             kept[v].append(above(found[v], t_hand[v][held]))
-        raw.append(found[main_v])
-        aim_kept.append(joined(found[main_v], found["second"], "handgun", held, t_hand_aim))
+        raw.append(found[main_v][:2])
+        aim_kept.append(joined(found, "handgun", held, t_hand_aim))
         gts.append(boxes)
         draw(figures / f"pistol_{held}.png", image, *kept[main_v][-1], boxes)
     report["calibration_scenes"] = calibration_scenes
@@ -629,14 +675,16 @@ def main(argv=None) -> int:
         "table's), supported by at least "
         f"{SECOND_LOOK_MIN_SUPPORT['handgun']} (handguns) or "
         f"{SECOND_LOOK_MIN_SUPPORT['razor']} (razor blade) distinct keypoints, that none of "
-        "them covers (`join_detections`), each voting's threshold "
-        "calibrated the same way at "
+        "them covers (`join_detections`), then for the handguns by those of the main voting "
+        f"again at the floor {THIRD_LOOK_MIN_SUPPORT['handgun']} (third look); the handguns' "
+        "boxes of one object fused, weighted by their supporting keypoints; each look's "
+        "threshold calibrated the same way at "
         f"{AIM_FALSE_ALARMS_PER_IMAGE['handgun']:g} (handguns) or "
         f"{AIM_FALSE_ALARMS_PER_IMAGE['razor']:g} (razor blade) false alarms per negative "
         f"image (thresholds of the folds {'/'.join(bags)}: "
         + threshold_line(
             {
-                f"{obj} {v if v != 'second' else other[VOTING[obj]] + ' (second look)'}": ts
+                f"{obj} {look_name(obj, v)}": ts
                 for obj, per_voting in aim_thresholds.items()
                 for v, ts in per_voting.items()
             },

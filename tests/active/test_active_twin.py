@@ -30,6 +30,7 @@ def test_bag_views_detect_with_the_systems_support_floor(razor_system):
     # Every detection an inspection sees has the floor's distinct supporting keypoints,
     # counted from its votes; without the floor, weaker modes are there.
     assert d.boxes.shape[0] and min(_distinct_keypoints(d)) >= floor
+    np.testing.assert_array_equal(d.distinct_support(), _distinct_keypoints(d))
     free = detect(system.model, image, dataclasses.replace(system.detect_config, min_support=1))
     assert min(_distinct_keypoints(free)) < floor
     # The detections are those of `detect` with the system's settings, and cached per angle.

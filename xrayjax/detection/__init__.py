@@ -4,6 +4,7 @@ Hough voting with vmap, mean-shift modes, boxes) and pose estimation (eq. 1)."""
 from ._detect import (
     DetectConfig as DetectConfig,
     Detections as Detections,
+    Joined as Joined,
     detect as detect,
     join_detections as join_detections,
     match_codebook as match_codebook,

@@ -101,6 +101,12 @@ class Detections(NamedTuple):
     features: Features
     angles: np.ndarray
 
+    def distinct_support(self) -> np.ndarray:
+        """`(K,)` number of distinct test keypoints among each detection's supporting votes
+        (what `DetectConfig.min_support` counts)."""
+        feats = np.asarray(self.votes.features)
+        return np.array([np.unique(feats[s]).size for s in self.support], int)
+
     def features_of(self, k: int) -> Features:
         """The keypoints whose votes support detection `k` (for `estimate_pose`)."""
         idx = np.unique(np.asarray(self.votes.features)[self.support[k]])
@@ -172,23 +178,41 @@ def _merge(boxes: np.ndarray, scores: np.ndarray, merge_iou: float) -> list[int]
     return keep
 
 
+class Joined(NamedTuple):
+    """Result of `join_detections`: `boxes (K + L', 4)`, `scores (K + L',)`, `source
+    (K + L',)` (0 for a detection of the first detector, 1 for one of the second; the
+    scores are each detector's own) and `support (K + L',)`, the distinct supporting
+    keypoints of each joined detection (`None` when not given)."""
+
+    boxes: np.ndarray
+    scores: np.ndarray
+    source: np.ndarray
+    support: np.ndarray | None
+
+
 def join_detections(
     first_boxes: ArrayLike,
     first_scores: ArrayLike,
     second_boxes: ArrayLike,
     second_scores: ArrayLike,
     merge_iou: float = 0.05,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    first_support: ArrayLike | None = None,
+    second_support: ArrayLike | None = None,
+) -> Joined:
     """The detections of two detectors on one image (e.g. rotation-aware and scale-only
     voting, each with its own threshold): all of the first, then those of the second that
     none of the first already covers. A second box is covered when it overlaps a first one
     by an IoU above `merge_iou` or when either lies mostly (> 0.7 of its area) inside the
     other: the two detectors boxed the same object, each in its own way.
 
-    **Returns:**
+    With `first_support` and `second_support` (each detection's distinct supporting
+    keypoints, `Detections.distinct_support`), the two boxes of one object are fused: each
+    covered second box goes to the first box it overlaps most (by IoU), and a first box
+    becomes the support-weighted mean of itself and the second boxes it got, its support
+    their sum (so that joining a third detector weighs it by all the keypoints behind it).
+    Without them, covered second boxes are dropped.
 
-    `(boxes (K + L', 4), scores (K + L',), source (K + L',))`, `source` 0 for a detection of
-    the first detector, 1 for one of the second; the scores are each detector's own.
+    **Returns:** a `Joined`.
     """
     b1 = np.asarray(first_boxes, np.float64).reshape(-1, 4)
     b2 = np.asarray(second_boxes, np.float64).reshape(-1, 4)
@@ -202,19 +226,42 @@ def join_detections(
             )
     if not 0.0 <= merge_iou <= 1.0:
         raise ValueError(f"merge_iou: expected a value in [0, 1], got {merge_iou}")
+    if (first_support is None) != (second_support is None):
+        raise ValueError("first_support, second_support: expected both or neither")
+    fuse = first_support is not None
+    if fuse:
+        p1 = np.asarray(first_support, np.float64).reshape(-1)
+        p2 = np.asarray(second_support, np.float64).reshape(-1)
+        for name, p, n in (("first", p1, b1.shape[0]), ("second", p2, b2.shape[0])):
+            if p.shape[0] != n or np.any(p < 0):
+                raise ValueError(
+                    f"{name}_support: expected ({n},) non-negative counts, got shape "
+                    f"{np.shape(p)} with minimum {p.min() if p.size else None}"
+                )
 
-    def covered(b):
-        for c in b1:
+    def cover(b) -> int:
+        """Index of the first box covering `b` that it overlaps most, -1 for none."""
+        best, best_iou = -1, -1.0
+        for k, c in enumerate(b1):
             overlap, inside, contains = _overlap(b, c)
-            if overlap > merge_iou or inside > 0.7 or contains > 0.7:
-                return True
-        return False
+            if (overlap > merge_iou or inside > 0.7 or contains > 0.7) and overlap > best_iou:
+                best, best_iou = k, overlap
+        return best
 
-    extra = np.array([not covered(b) for b in b2], bool)
+    owner = np.array([cover(b) for b in b2], int).reshape(-1)
+    extra = owner < 0
     boxes = np.concatenate([b1, b2[extra]])
     scores = np.concatenate([s1, s2[extra]])
     source = np.concatenate([np.zeros(b1.shape[0], int), np.ones(int(extra.sum()), int)])
-    return boxes, scores, source
+    if not fuse:
+        return Joined(boxes, scores, source, None)
+    weighted, total = b1 * p1[:, None], p1.copy()
+    for j in np.nonzero(~extra)[0]:
+        weighted[owner[j]] += p2[j] * b2[j]
+        total[owner[j]] += p2[j]
+    fused = np.where(total[:, None] > 0, weighted / np.maximum(total, 1e-300)[:, None], b1)
+    boxes[: b1.shape[0]] = fused
+    return Joined(boxes, scores, source, np.concatenate([total, p2[extra]]))
 
 
 def select_modes(
