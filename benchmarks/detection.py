@@ -30,6 +30,7 @@ from xrayjax.detection import (
     cast_votes,
     cast_votes_loop,
     detect,
+    join_detections,
     match_codebook,
     train_aism,
     working_image,
@@ -158,6 +159,25 @@ def main() -> None:
         "rotation-aware, min_support 4)"
     )
     print(_detect_line(t_detect, t_sift))
+
+    # The aim's operating point of the same protocol: three looks of that model (the main
+    # voting, scale-only voting at a floor of 8, the main voting at a floor of 3), joined
+    # with the boxes of one object fused by their supporting keypoints.
+    looks = (config, DetectConfig(min_support=8), dataclasses.replace(config, min_support=3))
+
+    def aim():
+        found = [detect(od_model, image, c) for c in looks]
+        b, s, p = found[0].boxes, found[0].scores, found[0].distinct_support()
+        for d in found[1:]:
+            b, s, _, p = join_detections(
+                b, s, d.boxes, d.scores, config.merge_iou, p, d.distinct_support()
+            )
+        return b
+
+    aim()
+    t_aim = _median_time(aim, repeats)
+    print("-- GDXray aim's operating point (the three looks above, joined and fused)")
+    print(_detect_line(t_aim, t_sift))
 
     # The razor-blade settings of the same protocol: the working image enlarged twice, a
     # model trained at twice the blades' size, scale-only voting, a floor of 9 keypoints.

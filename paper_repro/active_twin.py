@@ -20,6 +20,7 @@ import time
 import jax
 import numpy as np
 
+import xrayjax
 from xrayjax import active, geometry as xg, sim
 from xrayjax.evaluation import iou
 
@@ -273,6 +274,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     kinds = ("handgun", "razor_blade") if args.threat == "both" else (args.threat,)
     report = {k: {} for k in ("q", "strategies", "inspections", "d0", "d1")}
+    report["package_versions"] = xrayjax.package_versions()
     for kind in kinds:
         run_kind(kind, args, report)
     write(report, args)

@@ -73,6 +73,7 @@ import time
 import cv2
 import numpy as np
 
+import xrayjax
 from xrayjax.data import GDXray
 from xrayjax.detection import (
     DetectConfig,
@@ -321,6 +322,7 @@ def main(argv=None) -> int:
         for obj, c in configs.items()
     }
     report: dict = {
+        "package_versions": xrayjax.package_versions(),
         "seed": args.seed,
         "voting": VOTING,
         "pistol_crop_angles": PISTOL_CROP_ANGLES,

@@ -54,6 +54,7 @@ import cv2
 import jax
 import numpy as np
 
+import xrayjax
 from xrayjax import sim
 from xrayjax.active import clutter_crops, good_views, twin_recipe, twin_reference_poses
 from xrayjax.data import GDXray
@@ -402,6 +403,7 @@ def main(argv=None) -> int:
             (negatives if i < n_neg and j % 2 == 0 else calibration).append(image)
     log(f"{len(negatives)} negative and {len(calibration)} calibration views")
     report: dict = {
+        "package_versions": xrayjax.package_versions(),
         "textures": source,
         "small": bool(args.small),
         "rig": {"image_shape": list(rig.image_shape), "binning": rig.binning},
