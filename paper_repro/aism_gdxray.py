@@ -136,7 +136,9 @@ SECOND_LOOK_MIN_SUPPORT = {"handgun": 8, "razor": MIN_SUPPORT["razor"]}
 # The aim's operating point then joins the handguns' main voting once more, at this lower
 # support floor: thin side and top views of the revolver have too few keypoints for the main
 # floor (chosen on the development composites: 116 -> 118 of 120 revolvers at a_o > 0.3,
-# 0.13 false alarms per image, at most one in any image). Not for the razor blade.
+# 0.13 false alarms per image, at most one in any image; at floor 2, 116 and 0.47; a fourth
+# look, scale-only at floor 4, found 119 but with two false alarms in one image). Not for
+# the razor blade.
 THIRD_LOOK_MIN_SUPPORT = {"handgun": 3}
 # Whether the aim's looks fuse the boxes of one object, weighted by their distinct
 # supporting keypoints (`join_detections` with supports), rather than keep the first look's
