@@ -27,14 +27,14 @@ from ._inspection import InspectionConfig, InspectionResult, inspect
 SCAN_STEP_DEG = 10.0
 SCAN_TILTS_DEG = (-20.0, -10.0, 0.0, 10.0, 20.0)
 # The twin system's score thresholds, chosen on the development bags of
-# paper_repro/active_twin.py (F1 of the Q-active inspection with validation; handgun among 2,
-# 3, 3.05 and 3.95, with F1 100 / 100 / 100 / 88.9, 2 kept; razor blade among 0, 0.3, 0.5,
-# 0.6, 0.75, 1 and 1.5, with F1 60.0 / 60.0 / 60.0 / 70.0 / 84.2 / 88.9 / 75.0): the
-# single-view choice need not suit an inspection over several views. (Those figures came
-# from an earlier run's packages; with those recorded in
-# paper_repro/results/active_twin_dev.json the handgun's F1 at 2 is 90.0, the razor
-# blade's at 1 still 88.9.)
-SCORE_THRESHOLD = {"handgun": 2.0, "razor_blade": 1.0}
+# paper_repro/active_twin.py (F1 of the Q-active inspection with validation; the single-view
+# choice need not suit an inspection over several views). Handgun among 2, 2.5, 3, 3.05, 3.5
+# and 3.95: F1 90.0 / 100 / 100 / 100 / 100 / 100, and of the tied ones 2.5 keeps the most
+# single-view detections (5 of 10 bags, 3 at 3) and random-active with validation at 100
+# (88.9 and 82.4 at 3.5 and 3.95); with an earlier run's packages the F1 had been 100 at 2, 3
+# and 3.05 and 2 was kept. Razor blade among 0.5, 0.75, 1, 1.25 and 1.5: F1 63.2 / 84.2 /
+# 88.9 / 75.0 / 57.1.
+SCORE_THRESHOLD = {"handgun": 2.5, "razor_blade": 1.0}
 # Reference poses (eq. 1): front and back of the threat, face-on to near edge-on; "no pose"
 # above this set distance.
 REFERENCE_GAMMAS = tuple(float(g) for g in (*range(0, 90, 10), *range(180, 270, 10)))
