@@ -463,9 +463,7 @@ def main(argv=None) -> int:
             b2, s2, p2 = at_aim(look)
             fuse = (p, p2) if AIM_FUSED[obj] else (None, None)
             merge_iou = configs[obj][VOTING[obj]].merge_iou
-            b, s, _, p = join_detections(b, s, b2, s2, merge_iou, *fuse)
-            if p is None:
-                p = np.zeros(b.shape[0])
+            b, s, _, p = join_detections(b, s, b2, s2, merge_iou, *fuse)  # p: None unfused
         return b, s
 
     def score_composites(models, obj, crops, size_range, drop_pistol, n_draw, prefix, t, t_aim):

@@ -70,7 +70,8 @@ class TwinRecipe:
 
 def twin_recipe(kind: str, quick: bool = False) -> TwinRecipe:
     """The twin detector's recipe for `kind`, as paper_repro/aism_twin.py chose it on its
-    development bags (their figures are in its notes):
+    development bags (the figures below are from that choice, under an earlier run's
+    packages):
 
     - training renders of the threat alone face-on, turned on the stage to 25 and 45
       degrees and tilted by +-20 degrees, each with in-plane rotations every 30 degrees and
@@ -97,8 +98,8 @@ def twin_recipe(kind: str, quick: bool = False) -> TwinRecipe:
     `quick`: the first three training poses, rotations every 60 degrees, 500 words, no
     training bags and no negatives (for demos and tests; a much weaker detector).
     """
-    if kind not in SCORE_THRESHOLD:
-        raise ValueError(f"kind: expected one of {tuple(SCORE_THRESHOLD)}, got {kind!r}")
+    if kind not in sim.THREATS:
+        raise ValueError(f"kind: expected one of {sim.THREATS}, got {kind!r}")
     poses = ((0.0, 0.0), (25.0, 0.0), (45.0, 0.0), (0.0, 20.0), (0.0, -20.0))
     first = {"handgun": 5001, "razor_blade": 6001}[kind]
     n_bags = {"handgun": 4, "razor_blade": 2}[kind]
