@@ -1,0 +1,1 @@
+"""Assemblies of the packages for one experiment, configured by recipes."""
