@@ -21,6 +21,13 @@ from ._inspection import (
     InspectionStep as InspectionStep,
     inspect as inspect,
 )
+from ._loop import (
+    PaperInspection as PaperInspection,
+    PaperLoopConfig as PaperLoopConfig,
+    PaperStep as PaperStep,
+    ViewDetections as ViewDetections,
+    paper_inspect as paper_inspect,
+)
 from ._qlearning import (
     QResult as QResult,
     bellman_update as bellman_update,
