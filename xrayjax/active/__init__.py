@@ -28,6 +28,23 @@ from ._loop import (
     ViewDetections as ViewDetections,
     paper_inspect as paper_inspect,
 )
+from ._paper import (
+    PAPER_EDGES as PAPER_EDGES,
+    PAPER_GAMMA_DEG as PAPER_GAMMA_DEG,
+    PAPER_STATES as PAPER_STATES,
+    PAPER_TABLE1 as PAPER_TABLE1,
+    PAPER_TABLE2 as PAPER_TABLE2,
+    discount_ablation as discount_ablation,
+    fold_gamma as fold_gamma,
+    paper_mdp as paper_mdp,
+    paper_policy as paper_policy,
+    paper_q as paper_q,
+    paper_reward_matrix as paper_reward_matrix,
+    paper_rotation as paper_rotation,
+    paper_rotations_ranked as paper_rotations_ranked,
+    paper_route as paper_route,
+    paper_state_of_gamma as paper_state_of_gamma,
+)
 from ._qlearning import (
     QResult as QResult,
     bellman_update as bellman_update,

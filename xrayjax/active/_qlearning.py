@@ -36,7 +36,7 @@ class QResult(eqx.Module):
     residual: Float[Array, ""]
 
 
-def _check_mdp(transitions, rewards, allowed, discount: float):
+def _check_mdp(transitions, rewards, allowed, discount: float, terminal=None):
     if transitions.ndim != 3 or transitions.shape[0] != transitions.shape[2]:
         raise ValueError(f"transitions: expected shape (S, A, S), got {transitions.shape}")
     s, a, _ = transitions.shape
@@ -65,8 +65,20 @@ def _check_mdp(transitions, rewards, allowed, discount: float):
             raise ValueError(f"allowed: state {si} has no allowed action")
         if not bool(jnp.all(jnp.isfinite(jnp.where(allowed, rewards, 0)))):
             raise ValueError("rewards: expected finite rewards for the allowed actions")
-    if not 0 <= discount < 1:
-        raise ValueError(f"discount: expected 0 <= discount < 1, got {discount}")
+    # Discount 1 is allowed only with a terminal state: the sum of rewards up to the end of
+    # the inspection then has a fixed point (e.g. rewards only on entering the terminal).
+    has_terminal = terminal is not None and (
+        isinstance(terminal, jax.core.Tracer) or bool(jnp.any(terminal))
+    )
+    if discount == 1 and not has_terminal:
+        raise ValueError(
+            "discount: 1 needs a terminal state (`terminal` with at least one True entry); "
+            "without one expected 0 <= discount < 1"
+        )
+    if not 0 <= discount <= 1:
+        raise ValueError(
+            f"discount: expected 0 <= discount < 1 (or 1 with a terminal state), got {discount}"
+        )
     return allowed
 
 
@@ -132,12 +144,16 @@ def value_iteration(
 
     Sweeps start from Q = 0 and stop when no entry changes by more than `tol` (the update
     is a `discount`-contraction, so the error is then below `tol * discount / (1 - discount)`).
+    With `discount` = 1 (allowed only with a `terminal` state) the sweeps are no contraction:
+    they reach the fixed point when every state ends in a terminal one and no cycle earns a
+    positive reward (e.g. rewards only on entering the terminal state, as the paper's eq. 3),
+    and report `converged` False otherwise.
 
     **Arguments:**
 
     - `transitions`: `(S, A, S)` probabilities P[s, a, s'] (rows of allowed pairs sum to 1).
     - `rewards`: `(S, A)` reward of taking action a in state s.
-    - `discount`: the discount factor, in [0, 1).
+    - `discount`: the discount factor, in [0, 1), or 1 with a `terminal` state.
     - `allowed`: `(S, A)` boolean mask of the actions available in each state (default all).
     - `terminal`: `(S,)` states where the inspection ends (their future value is 0;
       default none).
@@ -149,8 +165,8 @@ def value_iteration(
     """
     transitions = jnp.asarray(transitions)
     rewards = jnp.asarray(rewards, transitions.dtype)
-    allowed = _check_mdp(transitions, rewards, allowed, float(discount))
     terminal = _check_terminal(terminal, transitions.shape[0])
+    allowed = _check_mdp(transitions, rewards, allowed, float(discount), terminal)
     return _value_iteration(
         transitions,
         rewards,
@@ -242,8 +258,8 @@ def q_learning(
     """
     transitions = jnp.asarray(transitions)
     rewards = jnp.asarray(rewards, transitions.dtype)
-    allowed = _check_mdp(transitions, rewards, allowed, float(discount))
     terminal = _check_terminal(terminal, transitions.shape[0])
+    allowed = _check_mdp(transitions, rewards, allowed, float(discount), terminal)
     if not 0 < alpha <= 1:
         raise ValueError(f"alpha: expected 0 < alpha <= 1, got {alpha}")
     if not 0 <= decay <= 1:
