@@ -36,6 +36,7 @@ from ._references import (
     POSE_STATES as POSE_STATES,
     ReferencePoses as ReferencePoses,
     pose_state as pose_state,
+    reference_features as reference_features,
     reference_poses as reference_poses,
 )
 from ._segment import segment_object as segment_object

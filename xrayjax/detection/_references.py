@@ -66,21 +66,24 @@ class ReferencePoses(eqx.Module):
     """Reference poses of a target with their orientations, visibilities and states.
 
     - `library`: the `PoseLibrary` of eq. 1 (its labels are the states).
-    - `angles`: `(R, 2)` stage angle gamma and tilt of each reference, radians, relative
-      to the target's face-on pose.
+    - `angles`: `(R, K)` orientation of each reference, radians: by default (K = 2) the
+      stage angle gamma and the tilt relative to the target's face-on pose; in general the
+      angles named by `angle_names`.
     - `visibility`: `(R,)` projected area of each reference relative to face-on.
     - `states`: the R states (`pose_state`) (static).
     - `n_keypoints`: keypoints of each reference (static).
+    - `angle_names`: the names of the K angles (static; default ("gamma", "tilt")).
 
     Reference `k` (1-based, as `PoseEstimate.index`) is row `k - 1`; index 0 is "no pose",
     whose state is ND.
     """
 
     library: PoseLibrary
-    angles: Float[Array, "r 2"]
+    angles: Float[Array, "r k"]
     visibility: Float[Array, " r"]
     states: tuple[str, ...] = eqx.field(static=True)
     n_keypoints: tuple[int, ...] = eqx.field(static=True)
+    angle_names: tuple[str, ...] = eqx.field(static=True, default=("gamma", "tilt"))
 
     def __len__(self) -> int:
         return len(self.states)
@@ -98,21 +101,52 @@ class ReferencePoses(eqx.Module):
         return est, self.state_of(est.index)
 
     def rows(self) -> list[dict[str, Any]]:
-        """One dict per reference: index, gamma and tilt (degrees), visibility, state,
-        keypoints."""
+        """One dict per reference: index, its angles in degrees (`"<name>_deg"` for each of
+        `angle_names`: by default gamma and tilt), visibility, state, keypoints."""
         angles = np.degrees(np.asarray(self.angles, float))
         vis = np.asarray(self.visibility, float)
         return [
             {
                 "index": k + 1,
-                "gamma_deg": float(angles[k, 0]),
-                "tilt_deg": float(angles[k, 1]),
+                **{f"{name}_deg": float(angles[k, j]) for j, name in enumerate(self.angle_names)},
                 "visibility": float(vis[k]),
                 "state": self.states[k],
                 "n_keypoints": self.n_keypoints[k],
             }
             for k in range(len(self.states))
         ]
+
+
+def reference_features(
+    image: Any,
+    mask: Any = None,
+    *,
+    model: AISMModel | None = None,
+    root: bool = True,
+    min_keypoint_scale: float = 3.0,
+) -> Features:
+    """The descriptor set of one reference image (what `reference_poses` keeps of it): the
+    SIFT keypoints on or near its object, the object's mask (`segment_object`, or `mask`)
+    grown by 4% of the object's size.
+
+    **Arguments:**
+
+    - `image`: an image of the target alone (any input `to_gray8` accepts).
+    - `mask`: the object's mask instead of `segment_object`'s.
+    - `model`, `root`, `min_keypoint_scale`: the SIFT settings, as for `reference_poses`.
+
+    **Returns:** the `Features` (possibly without keypoints).
+    """
+    gray = to_gray8(image, "image")
+    if mask is None:
+        mask = segment_object(gray)
+    else:
+        mask = np.asarray(mask) != 0
+        if mask.shape != gray.shape:
+            raise ValueError(f"mask: expected shape {gray.shape} (the image's), got {mask.shape}")
+    if not mask.any() or mask.all():
+        raise ValueError("image: no object stands out from a flat background")
+    return _object_features(gray, mask, model, root, float(min_keypoint_scale))
 
 
 def _object_features(
@@ -141,6 +175,7 @@ def reference_poses(
     max_distance: float = 0.5,
     good_visibility: float = 0.9,
     edge_visibility: float = 0.6,
+    angle_names: Sequence[str] = ("gamma", "tilt"),
 ) -> ReferencePoses:
     """Reference poses (the f_k of eq. 1) from images of the target alone at known
     orientations, e.g. digital-twin renders of the threat at several stage angles and tilts,
@@ -156,7 +191,7 @@ def reference_poses(
 
     - `images`: R images of the target alone (any input `to_gray8` accepts).
     - `angles`: `(R,)` stage angles or `(R, 2)` (stage angle, tilt), radians, relative to
-      the target's face-on pose.
+      the target's face-on pose; with other `angle_names`, `(R, K)` (K names).
     - `visibility`: `(R,)` projected areas relative to face-on (e.g. `xrayjax.sim.visibility`
       of each render).
     - `states`: R state names instead of `pose_state`'s.
@@ -166,6 +201,8 @@ def reference_poses(
       defaults.
     - `max_distance`: set distance above which `estimate_pose` returns no pose.
     - `good_visibility`, `edge_visibility`: thresholds of `pose_state`.
+    - `angle_names`: the names of the angles (e.g. the paper's ("alpha", "beta", "gamma"));
+      the default states (`pose_state`) need ("gamma", "tilt").
 
     **Returns:**
 
@@ -174,12 +211,17 @@ def reference_poses(
     r = len(images)
     if r == 0:
         raise ValueError("images: expected at least one reference image")
+    names = tuple(str(n) for n in angle_names)
+    default_names = names == ("gamma", "tilt")
+    if not names or len(set(names)) != len(names):
+        raise ValueError(f"angle_names: expected distinct names, got {names}")
     ang = np.asarray(angles, dtype=float)
     if ang.ndim == 1:
-        ang = np.stack([ang, np.zeros_like(ang)], axis=1)
-    if ang.ndim != 2 or ang.shape != (r, 2):
+        ang = np.stack([ang, np.zeros_like(ang)], axis=1) if default_names else ang[:, None]
+    if ang.ndim != 2 or ang.shape != (r, len(names)):
+        expected = f"({r},) or ({r}, 2)" if default_names else f"({r}, {len(names)})"
         raise ValueError(
-            f"angles: expected shape ({r},) or ({r}, 2) (one per image), got {np.shape(angles)}"
+            f"angles: expected shape {expected} (one per image), got {np.shape(angles)}"
         )
     if not np.all(np.isfinite(ang)):
         raise ValueError("angles: expected finite angles in radians")
@@ -187,6 +229,11 @@ def reference_poses(
         raise ValueError(f"masks: expected {r} masks (one per image), got {len(masks)}")
     if states is not None and len(states) != r:
         raise ValueError(f"states: expected {r} names (one per image), got {len(states)}")
+    if states is None and not default_names:
+        raise ValueError(
+            f"states: expected {r} names (one per image): the default states (pose_state) "
+            f"need angle_names ('gamma', 'tilt'), got {names}"
+        )
     features, areas = [], []
     for i, image in enumerate(images):
         gray = to_gray8(image, f"images[{i}]")
@@ -227,4 +274,5 @@ def reference_poses(
         visibility=jnp.asarray(vis, dtype),
         states=states,
         n_keypoints=tuple(f.n_keypoints for f in features),
+        angle_names=names,
     )

@@ -1,5 +1,6 @@
 """Scoring detections: IoU, PASCAL VOC matching, Pr / Re / F1 (eq. 8), the paper's tables."""
 
+from ._confusion import confusion_matrix as confusion_matrix
 from ._evaluate import (
     EvaluationTable as EvaluationTable,
     evaluate as evaluate,

@@ -28,6 +28,10 @@ from ._objects import (
     slab as slab,
     sphere as sphere,
 )
+from ._paper_pose import (
+    paper_pose_angles as paper_pose_angles,
+    paper_pose_scene as paper_pose_scene,
+)
 from ._realism import bag_mask as bag_mask, bag_statistics as bag_statistics
 from ._render import display as display, line_integrals as line_integrals, render as render
 from ._rig import TONE_KNOTS as TONE_KNOTS, Rig as Rig
