@@ -61,6 +61,7 @@ from ._twin import (
     clutter_crops as clutter_crops,
     good_views as good_views,
     inspect_bag as inspect_bag,
+    twin_detector as twin_detector,
     twin_recipe as twin_recipe,
     twin_reference_poses as twin_reference_poses,
     twin_system as twin_system,

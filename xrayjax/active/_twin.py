@@ -242,21 +242,11 @@ def scan_states(scene, rig, states=STATES) -> np.ndarray:
     return np.asarray(rows)
 
 
-def twin_system(kind: str = "handgun", quick: bool = False, verbose: bool = False) -> TwinSystem:
-    """Train the detector of `twin_recipe(kind, quick)` on twin renders of the threat alone
-    and in the clutter of training bags (threat-free bags as negatives), render the
-    reference poses, learn the transition model from stage scans of the threat and the Q
-    matrix from it.
+def twin_detector(kind: str = "handgun", quick: bool = False, verbose: bool = False):
+    """The AISM model of `twin_recipe(kind, quick)`, trained on twin renders of the threat
+    alone and in the clutter of training bags (threat-free bags as negatives).
 
-    **Arguments:**
-
-    - `kind`: "handgun" or "razor_blade".
-    - `quick`: the recipe's quick variant: fewer training renders, rotations and codebook
-      entries, no training views in clutter and no negatives (for demos and tests; a much
-      weaker detector).
-    - `verbose`: report the stages and their times on standard error.
-
-    **Returns:** a `TwinSystem`.
+    **Returns:** an `AISMModel`.
     """
     recipe = twin_recipe(kind, quick)
     log = _log if verbose else (lambda message: None)
@@ -278,7 +268,29 @@ def twin_system(kind: str = "handgun", quick: bool = False, verbose: bool = Fals
         f"clutter, {0 if negatives is None else len(negatives)} negative views; "
         f"{time.time() - t0:.0f} s"
     )
+    return model
 
+
+def twin_system(kind: str = "handgun", quick: bool = False, verbose: bool = False) -> TwinSystem:
+    """Train the detector of `twin_recipe(kind, quick)` (`twin_detector`), render the
+    reference poses, learn the transition model from stage scans of the threat and the Q
+    matrix from it.
+
+    **Arguments:**
+
+    - `kind`: "handgun" or "razor_blade".
+    - `quick`: the recipe's quick variant: fewer training renders, rotations and codebook
+      entries, no training views in clutter and no negatives (for demos and tests; a much
+      weaker detector).
+    - `verbose`: report the stages and their times on standard error.
+
+    **Returns:** a `TwinSystem`.
+    """
+    recipe = twin_recipe(kind, quick)
+    log = _log if verbose else (lambda message: None)
+    rig = sim.Rig()
+    scene = _alone(kind)
+    model = twin_detector(kind, quick, verbose)
     t0 = time.time()
     references = twin_reference_poses(
         scene, rig, model, recipe.reference_gammas, recipe.pose_max_distance

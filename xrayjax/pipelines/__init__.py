@@ -9,3 +9,31 @@ from ._paper_references import (
     paper_reference_poses as paper_reference_poses,
     paper_view_state as paper_view_state,
 )
+from ._protocol import (
+    THETAS as THETAS,
+    Method as Method,
+    Outcomes as Outcomes,
+    Replay as Replay,
+    bootstrap_prf as bootstrap_prf,
+    outcomes as outcomes,
+    prf as prf,
+    replay as replay,
+    state_counts as state_counts,
+)
+from ._recipes import (
+    dumps_recipe as dumps_recipe,
+    load_recipe as load_recipe,
+    recipe_dirs as recipe_dirs,
+    recipe_names as recipe_names,
+    recipe_path as recipe_path,
+    write_recipe as write_recipe,
+)
+from ._sequences import (
+    CENTERS as CENTERS,
+    RecordedSequence as RecordedSequence,
+    ViewRecord as ViewRecord,
+    attenuation_center as attenuation_center,
+    detection_centers as detection_centers,
+    record_sequence as record_sequence,
+)
+from ._twin_sequences import twin_bag_sequence as twin_bag_sequence

@@ -1,0 +1,585 @@
+"""The paper's experiment (sec. 4, Tables 3 and 4, Figs. 10 and 12) on digital-twin recorded
+sequences: per threat, bags turned in 180 steps of 2 degrees, every view starting one
+inspection of the Fig. 2 loop (`xrayjax.active.paper_inspect`), the pose states of the paper's
+groups (`paper_reference_poses`, eq. 1) and its Q-learned next best view (Table 1 / 2).
+
+    python paper_repro/paper_experiment.py --choose          # development split -> recipe
+    python paper_repro/paper_experiment.py [--bags N]        # test split -> tables
+    python paper_repro/paper_experiment.py --small           # a quick run (CI)
+
+`--choose` replays the development sequences over a grid of settings and writes the chosen
+ones, with the split and the figures they reached, to recipes/twin-paper-protocol.toml; the
+test run reads them from there (`--recipe`) and never chooses anything. Detections are
+computed once per view and cached (`--cache`, default outputs/paper_experiment/), so that
+every method and start replays on the same detections. Writes
+paper_repro/results/paper_experiment{_small,_dev}.{md,json} and paper_experiment_bars.png.
+Every image is a twin render (no GDXray pixel is involved).
+"""
+
+import argparse
+import hashlib
+import itertools
+import json
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+import xrayjax
+from xrayjax import active, geometry as xg, pipelines, sim
+from xrayjax.detection import load as load_model, save as save_model
+from xrayjax.evaluation import confusion_matrix, iou_matrix
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "paper_repro" / "results"
+RECIPE = ROOT / "recipes" / "twin-paper-protocol.toml"
+THREATS = ("handgun", "razor_blade")
+# Bag seeds of the two splits, disjoint from every other script's bags (paper_repro/*.py use
+# seeds below 10000).
+SPLITS = {
+    "dev": {"handgun": 21001, "razor_blade": 22001, None: 27001},
+    "test": {"handgun": 21101, "razor_blade": 22101, None: 27101},
+}
+PAPER = {  # Tables 3 and 4 (Pr, Re, F1 at a_o > 0.3, 0.4, 0.5)
+    "handgun": {
+        "single view": [
+            (0.3300, 0.1850, 0.2371),
+            (0.2650, 0.1550, 0.1956),
+            (0.0750, 0.0450, 0.0563),
+        ],
+        "Q-active": [(0.8250, 0.6650, 0.7364), (0.6050, 0.4900, 0.5415), (0.1750, 0.1400, 0.1556)],
+        "R-active": [(0.5200, 0.4150, 0.4616), (0.4300, 0.2950, 0.3499), (0.1150, 0.0950, 0.1040)],
+    },
+    "razor_blade": {
+        "single view": [
+            (0.4750, 0.3250, 0.3859),
+            (0.4650, 0.3200, 0.3791),
+            (0.4350, 0.3000, 0.3551),
+        ],
+        "Q-active": [(0.5550, 0.5300, 0.5422), (0.5550, 0.5300, 0.5422), (0.5200, 0.4950, 0.5072)],
+        "Q-active + G": [(1.0, 0.8150, 0.8981), (1.0, 0.8150, 0.8981), (0.9500, 0.7700, 0.8506)],
+        "R-active + G": [
+            (0.9150, 0.6400, 0.7532),
+            (0.9150, 0.6400, 0.7532),
+            (0.8500, 0.6100, 0.7103),
+        ],
+    },
+}
+ROWS = (  # label, strategy, G
+    ("single view", "single", False),
+    ("Q-active", "q", False),
+    ("R-active", "random", False),
+    ("Q-active + G", "q", True),
+    ("R-active + G", "random", True),
+)
+
+
+def log(message: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
+
+
+def paper_policy() -> dict[str, list[float]]:
+    """Per state, the rotations of the learned Table 1 in decreasing Q order (Table 2 first)."""
+    ranked = active.paper_rotations_ranked(active.paper_q())
+    return {s: [float(r) for r, _ in moves] for s, moves in ranked.items()}
+
+
+def bags_of(split: str, kind: str, n_bags: int, n_free: int):
+    seeds = SPLITS[split]
+    return [(seeds[kind] + i, kind) for i in range(n_bags)] + [
+        (seeds[None] + i, None) for i in range(n_free)
+    ]
+
+
+def cache_key(kind, seed, threat, args) -> str:
+    text = json.dumps(
+        [kind, seed, threat, args.views, args.step, args.small, xrayjax.package_versions()],
+        sort_keys=True,
+    )
+    return hashlib.sha1(text.encode()).hexdigest()[:12]
+
+
+class Sequences:
+    """The twin system of a threat and its recorded sequences, trained and detected only
+    when the cache does not hold them."""
+
+    def __init__(self, kind, args):
+        self.kind, self.args = kind, args
+        self.model = self.references = self.detect_config = None
+        self.rig = sim.Rig()
+        self.train_s = self.reference_s = 0.0
+        self.cache = pathlib.Path(args.cache)
+        self.cache.mkdir(parents=True, exist_ok=True)
+
+    def _ensure_system(self):
+        """The twin detector (trained once, then kept in the cache) and the paper's
+        reference poses rendered for it (no distance cut: the replay applies it)."""
+        if self.model is not None:
+            return
+        recipe = active.twin_recipe(self.kind, quick=self.args.small)
+        path = self.cache / f"model_{self.kind}_{cache_key(self.kind, 0, None, self.args)}.npz"
+        t0 = time.time()
+        if path.is_file() and not self.args.fresh:
+            self.model = load_model(path)
+        else:
+            self.model = active.twin_detector(self.kind, quick=self.args.small, verbose=True)
+            save_model(path, self.model)
+        self.detect_config = recipe.detect
+        self.train_s = time.time() - t0
+        t0 = time.time()
+        self.references = pipelines.paper_reference_poses(
+            self.kind, self.rig, self.model, float("inf")
+        )
+        self.reference_s = time.time() - t0
+        log(f"{self.kind}: {len(self.references)} paper reference poses, {self.reference_s:.0f} s")
+
+    def get(self, seed, threat) -> pipelines.RecordedSequence:
+        path = (
+            self.cache / f"{self.kind}_{seed}_{cache_key(self.kind, seed, threat, self.args)}.npz"
+        )
+        if path.is_file() and not self.args.fresh:
+            return pipelines.RecordedSequence.load(path)
+        self._ensure_system()
+        seq = pipelines.twin_bag_sequence(
+            self.model,
+            self.references,
+            seed,
+            threat,
+            self.detect_config,
+            self.rig,
+            n_views=self.args.views,
+            step_deg=self.args.step,
+        )
+        seq.save(path)
+        return seq
+
+
+def method(label, strategy, validate, settings) -> pipelines.Method:
+    s = settings["G" if validate else "plain"]
+    loop = active.PaperLoopConfig(
+        strategy=strategy,
+        validate=validate,
+        threshold=float(s["score_threshold"]),
+        eps0=float(settings["G"]["eps0"]),
+        eps1=float(settings["G"]["eps1"]),
+    )
+    return pipelines.Method(label, loop, settings["G"]["center"], float(s["pose_max_distance"]))
+
+
+def evaluate(seqs, settings, policy, rows=ROWS, thetas=pipelines.THETAS, boot=0):
+    out = {}
+    for label, strategy, validate in rows:
+        m = method(label, strategy, validate, settings)
+        r = pipelines.replay(seqs, m, policy, progress=False)
+        o = pipelines.outcomes(seqs, r)
+        out[label] = {
+            "replay": r,
+            "outcomes": o,
+            "prf": [pipelines.prf(o, t) for t in thetas],
+            "intervals": [pipelines.bootstrap_prf(o, t, n=boot) for t in thetas] if boot else None,
+        }
+    return out
+
+
+def choose(seqs, policy, small):
+    """Grid search on the development sequences (the only place settings are chosen): the
+    score threshold and pose-distance cut by the F1 at a_o > 0.3 of Q-active; then, for the
+    rows with G, the score threshold, d0 / d1 tolerances and the centre of mass by the F1 of
+    Q-active + G. The F1 counts the final detections of the threat-free bags' inspections as
+    false positives too (`f1_all`). Ties go to the earlier grid point (lower threshold,
+    smaller tolerance)."""
+    scores = np.concatenate([v.scores for s in seqs for v in s.views]) if seqs else np.zeros(0)
+    dists = np.concatenate([v.distances for s in seqs for v in s.views])
+    q = [0.0, 0.25, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95]
+    thresholds = (
+        sorted({0.0, *np.round(np.quantile(scores, q[1:]), 3).tolist()}) if scores.size else [0.0]
+    )
+    cuts = sorted(
+        {*np.round(np.quantile(dists[np.isfinite(dists)], [0.5, 0.75, 0.9]), 3).tolist()}
+    ) + [float("inf")]
+    grid_plain = []
+    base_g = {"eps0": 10.0, "eps1": 20.0, "center": "box"}
+    for t, c in itertools.product(thresholds, cuts):
+        settings = {
+            "plain": {"score_threshold": t, "pose_max_distance": c},
+            "G": {**base_g, "score_threshold": t, "pose_max_distance": c},
+        }
+        f1 = evaluate(seqs, settings, policy, rows=(("Q-active", "q", False),), thetas=(0.3,))[
+            "Q-active"
+        ]["prf"][0]
+        grid_plain.append(
+            {
+                "score_threshold": t,
+                "pose_max_distance": c,
+                **{k: f1[k] for k in ("pr", "re", "f1", "f1_all", "false_alarms")},
+            }
+        )
+    best_plain = max(grid_plain, key=lambda g: g["f1_all"])
+    grid_g = []
+    eps = [(5.0, 10.0), (10.0, 20.0), (20.0, 40.0), (40.0, 80.0)]
+    centers = pipelines.CENTERS
+    g_thresholds = sorted({*thresholds[::2], best_plain["score_threshold"]})
+    for t, (e0, e1), ctr in itertools.product(g_thresholds, eps, centers):
+        settings = {
+            "plain": {k: best_plain[k] for k in ("score_threshold", "pose_max_distance")},
+            "G": {
+                "score_threshold": t,
+                "pose_max_distance": best_plain["pose_max_distance"],
+                "eps0": e0,
+                "eps1": e1,
+                "center": ctr,
+            },
+        }
+        f1 = evaluate(seqs, settings, policy, rows=(("Q-active + G", "q", True),), thetas=(0.3,))[
+            "Q-active + G"
+        ]["prf"][0]
+        grid_g.append(
+            {
+                "score_threshold": t,
+                "eps0": e0,
+                "eps1": e1,
+                "center": ctr,
+                **{k: f1[k] for k in ("pr", "re", "f1", "f1_all", "false_alarms")},
+            }
+        )
+    best_g = max(grid_g, key=lambda g: g["f1_all"])
+    settings = {
+        "plain": {k: best_plain[k] for k in ("score_threshold", "pose_max_distance")},
+        "G": {
+            "score_threshold": best_g["score_threshold"],
+            "pose_max_distance": best_plain["pose_max_distance"],
+            "eps0": best_g["eps0"],
+            "eps1": best_g["eps1"],
+            "center": best_g["center"],
+        },
+    }
+    return settings, {"plain": grid_plain, "G": grid_g, "best_plain": best_plain, "best_G": best_g}
+
+
+def pair_separation(seqs, threshold, theta=0.3):
+    """d0 (eq. 5) of pairs of strongest detections in views 10 degrees apart and d1 (eq. 6)
+    of triples 10 degrees apart, for each centre of mass, split into true pairs (both on the
+    threat) and pairs with a false alarm."""
+    out = {
+        c: {"d0_true": [], "d0_false": [], "d1_true": [], "d1_false": []} for c in pipelines.CENTERS
+    }
+    for seq in seqs:
+        n = len(seq)
+        step = (
+            max(1, int(round(10.0 / float(seq.positions_deg[1] - seq.positions_deg[0]))))
+            if n > 1
+            else 1
+        )
+        for i in range(0, n - 2 * step, 3 * step):
+            idx = [i, i + step, i + 2 * step]
+            views = [seq.views[j] for j in idx]
+            if not all(v.scores.size and v.scores[0] >= threshold for v in views):
+                continue
+            real = []
+            for j, v in zip(idx, views, strict=True):
+                ok = (
+                    seq.truth is not None
+                    and float(np.asarray(iou_matrix(v.boxes[:1], seq.truth[j][None]))[0, 0]) > theta
+                )
+                real.append(ok)
+            for c in pipelines.CENTERS:
+                m = [v.centers[c][0] for v in views]
+                F = xg.fundamental_from_projections(seq.P[idx[0]], seq.P[idx[1]])
+                d0 = float(xg.epipolar_distance(F, m[0], m[1]))
+                T = xg.trifocal_from_projections(seq.P[idx[0]], seq.P[idx[1]], seq.P[idx[2]])
+                d1 = float(np.linalg.norm(np.asarray(xg.transfer_point(T, m[0], m[1])) - m[2]))
+                both = real[0] and real[1]
+                out[c]["d0_true" if both else "d0_false"].append(d0)
+                out[c]["d1_true" if all(real) else "d1_false"].append(d1)
+    return out
+
+
+def pose_confusion(seqs, threshold, cut):
+    true, est = [], []
+    for seq in seqs:
+        if seq.true_states is None:
+            continue
+        for i in range(len(seq)):
+            v = seq.observe(i, "box", cut)
+            ok = v.scores >= threshold
+            true.append(seq.true_states[i])
+            est.append(v.states[int(np.argmax(ok))] if ok.any() else "ND")
+    labels = active.PAPER_STATES
+    return labels, np.asarray(confusion_matrix(true, est, labels))
+
+
+def fmt(p):
+    return f"{p['pr']:.4f} / {p['re']:.4f} / {p['f1']:.4f}"
+
+
+def run_kind(kind, args, report, recipe):
+    t0 = time.time()
+    source = Sequences(kind, args)
+    n_bags = args.bags or (1 if args.small else 2)
+    n_free = 1
+    bags = bags_of(args.split, kind, n_bags, n_free)
+    seqs = []
+    for seed, threat in bags:
+        seqs.append(source.get(seed, threat))
+        log(f"{kind}: bag {seed} ({threat or 'no threat'}) recorded, {time.time() - t0:.0f} s")
+    detect_s = float(np.mean([s.seconds_per_view for s in seqs]))
+    policy = paper_policy()
+    entry = {
+        "bags": [b for b, _ in bags],
+        "n_views": args.views,
+        "step_deg": args.step,
+        "train_s": source.train_s,
+        "seconds_per_view": detect_s,
+    }
+    if args.choose:
+        settings, grid = choose(seqs, policy, args.small)
+        entry["grid"] = grid
+    else:
+        settings = {"plain": dict(recipe[kind]["plain"]), "G": dict(recipe[kind]["G"])}
+    res = evaluate(seqs, settings, policy, boot=0 if args.choose else args.bootstrap)
+    entry["settings"] = settings
+    entry["rows"] = {}
+    for label, r in res.items():
+        views = r["outcomes"].views[r["outcomes"].valid & r["outcomes"].threat]
+        entry["rows"][label] = {
+            "prf": r["prf"],
+            "intervals": r["intervals"],
+            "mean_views": float(views.mean()) if views.size else 0.0,
+            "loop_s_per_inspection": r["replay"].seconds / max(1, r["outcomes"].valid.sum()),
+            "seconds_per_inspection": detect_s * (float(views.mean()) if views.size else 1.0)
+            + r["replay"].seconds / max(1, r["outcomes"].valid.sum()),
+            "states": pipelines.state_counts(seqs, r["replay"]),
+            "stops": {
+                k: int(v)
+                for k, v in zip(
+                    *np.unique(
+                        [ins.stop for row in r["replay"].inspections for ins in row],
+                        return_counts=True,
+                    ),
+                    strict=True,
+                )
+            },
+        }
+    labels, cm = pose_confusion(
+        seqs, settings["plain"]["score_threshold"], settings["plain"]["pose_max_distance"]
+    )
+    entry["confusion"] = {"labels": list(labels), "matrix": cm.tolist()}
+    entry["separation"] = pair_separation(seqs, settings["G"]["score_threshold"])
+    entry["runtime_s"] = time.time() - t0
+    report[kind] = entry
+    return settings, entry
+
+
+def pct(v, q):
+    return f"{np.percentile(v, q):.1f}" if len(v) else "-"
+
+
+def write(report, args):
+    suffix = ("_small" if args.small else "") + ("_dev" if args.split == "dev" else "")
+    if args.bags and not args.small and args.split == "test" and args.bags != 2:
+        suffix += f"_{args.bags}bags"
+    L = [
+        f"# The paper's experiment on digital-twin recorded sequences ({args.split} split)",
+        "",
+        f"Written by `paper_repro/paper_experiment.py`{' --small' if args.small else ''}"
+        f"{' --choose' if args.choose else ''}; settings from `{report['recipe']}`. "
+        f"Per threat: bags turned in {args.views} steps of {args.step:g} degrees, every view starts one "
+        "inspection (Fig. 2: stop at a good pose, at most C_max = 4 moves after a detection not "
+        "in GP and D_max = 3 moves without detection, never to a position seen), poses against "
+        "the paper's reference groups (eq. 1), the next best view from Table 1 (Table 2), "
+        "R-active drawing Table 2's rotations. Each inspection's final detection is scored "
+        "against its view's ground truth (eq. 7); an inspection ending with no detection is a "
+        "miss. Pr / Re / F1 (eq. 8) with bootstrap 95% intervals over bags and starts.",
+        "",
+        f"Packages: {', '.join(f'{k} {v}' for k, v in report['packages'].items())}. "
+        f"Machine: {report['machine']}.",
+        "",
+    ]
+    for kind in THREATS:
+        if kind not in report:
+            continue
+        e = report[kind]
+        n_p = e["rows"]["Q-active"]["prf"][0]["n_p"]
+        L += [
+            f"## {kind}: {len(e['bags']) - 1} bags with the threat ({n_p} inspections), 1 threat-free bag",
+            "",
+            "| method | a_o > 0.3 (Pr / Re / F1) | a_o > 0.4 | a_o > 0.5 | paper, a_o > 0.3 | 95% interval of F1 (0.3) | false alarms per inspection, threat-free bag | mean views |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for label, r in e["rows"].items():
+            paper = PAPER[kind].get(label)
+            ptxt = " / ".join(f"{v:.4f}" for v in paper[0]) if paper else "-"
+            iv = r["intervals"][0]["f1"] if r["intervals"] else None
+            ivt = f"{iv[0]:.3f}-{iv[1]:.3f}" if iv else "-"
+            L.append(
+                f"| {label} | {fmt(r['prf'][0])} | {fmt(r['prf'][1])} | {fmt(r['prf'][2])} | {ptxt} | {ivt} | "
+                f"{r['prf'][0]['false_alarms']:.3f} | {r['mean_views']:.2f} |"
+            )
+        s = e["settings"]
+        L += [
+            "",
+            f"Settings: score threshold {s['plain']['score_threshold']:g} (with G {s['G']['score_threshold']:g}), "
+            f"pose distance cut {s['plain']['pose_max_distance']:g}, d0 < {s['G']['eps0']:g} px, "
+            f"d1 < {s['G']['eps1']:g} px, centre of mass: {s['G']['center']}. Detection and pose "
+            f"estimation {e['seconds_per_view']:.2f} s per view; time per inspection (views x that + loop): "
+            + ", ".join(f"{k} {r['seconds_per_inspection']:.2f} s" for k, r in e["rows"].items())
+            + " (paper: at most 70-80 s).",
+            "",
+            "States in the logged steps (all inspections of the bags with the threat and without): "
+            + "; ".join(
+                f"{k}: " + ", ".join(f"{s} {n}" for s, n in sorted(r["states"].items()))
+                for k, r in e["rows"].items()
+                if k in ("Q-active", "Q-active + G")
+            ),
+            "",
+            "How the inspections ended: "
+            + "; ".join(
+                f"{k}: " + ", ".join(f"{s} {n}" for s, n in r["stops"].items())
+                for k, r in e["rows"].items()
+            ),
+            "",
+            "Pose states of the strongest detection of every view (rows: the threat's true state, columns: estimated; ND = no detection above threshold or no pose within the cut):",
+            "",
+            "| true \\ estimated | " + " | ".join(e["confusion"]["labels"]) + " |",
+            "|---" * (len(e["confusion"]["labels"]) + 1) + "|",
+        ]
+        for lab, row in zip(e["confusion"]["labels"], e["confusion"]["matrix"], strict=True):
+            L.append(f"| {lab} | " + " | ".join(str(v) for v in row) + " |")
+        L += [
+            "",
+            "d0 / d1 (px) of the strongest detections of views 10 degrees apart, by centre of mass (10th / 50th / 90th percentile; true: all on the threat):",
+            "",
+            "| centre | d0 true | d0 with a false alarm | d1 true | d1 with a false alarm |",
+            "|---|---|---|---|---|",
+        ]
+        for c, d in e["separation"].items():
+            cell = lambda v: f"{pct(v, 10)} / {pct(v, 50)} / {pct(v, 90)} (n = {len(v)})"
+            L.append(
+                f"| {c} | {cell(d['d0_true'])} | {cell(d['d0_false'])} | {cell(d['d1_true'])} | {cell(d['d1_false'])} |"
+            )
+        L.append("")
+    md = RESULTS / f"paper_experiment{suffix}.md"
+    md.write_text("\n".join(L))
+    slim = {k: v for k, v in report.items()}
+    (RESULTS / f"paper_experiment{suffix}.json").write_text(
+        json.dumps(slim, indent=1, default=float)
+    )
+    log(f"wrote {md}")
+    if not args.small and args.split == "test":
+        bars(report, RESULTS / f"paper_experiment_bars{suffix.replace('_test', '')}.png")
+
+
+def bars(report, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    for ax, kind, fig_no in zip(axes, THREATS, (10, 12), strict=True):
+        if kind not in report:
+            continue
+        labels = list(PAPER[kind])
+        x = np.arange(len(labels))
+        for k, (name, off) in enumerate((("Pr", -0.3), ("Re", -0.1), ("F1", 0.1))):
+            paper = [PAPER[kind][lab][0][k] for lab in labels]
+            ours = [report[kind]["rows"][lab]["prf"][0][name.lower()] for lab in labels]
+            ax.bar(
+                x + off,
+                paper,
+                0.1,
+                color=f"C{k}",
+                alpha=0.45,
+                label=f"{name} paper" if True else None,
+            )
+            ax.bar(x + off + 0.1, ours, 0.1, color=f"C{k}", label=f"{name} xrayjax")
+        ax.set_xticks(x, labels)
+        ax.set_ylim(0, 1.05)
+        ax.set_title(f"{kind} (cf. the paper's Fig. {fig_no}), a_o > 0.3")
+        ax.legend(fontsize=7, ncol=3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--small", action="store_true", help="quick detectors, 36 views, 1 bag")
+    parser.add_argument(
+        "--choose", action="store_true", help="choose the settings on the development split"
+    )
+    parser.add_argument("--bags", type=int, default=None, help="bags with the threat per threat")
+    parser.add_argument("--threat", choices=(*THREATS, "both"), default="both")
+    parser.add_argument("--recipe", default=str(RECIPE), help="recipe name or path (test runs)")
+    parser.add_argument("--cache", default=str(ROOT / "outputs" / "paper_experiment"))
+    parser.add_argument("--fresh", action="store_true", help="ignore cached sequences")
+    parser.add_argument("--bootstrap", type=int, default=1000, help="bootstrap replicates")
+    args = parser.parse_args(argv)
+    args.split = "dev" if args.choose else "test"
+    args.views, args.step = (36, 10.0) if args.small else (180, 2.0)
+    if args.bags is not None and args.bags < 1:
+        parser.error(f"--bags: expected >= 1, got {args.bags}")
+    kinds = THREATS if args.threat == "both" else (args.threat,)
+    recipe = None
+    if not args.choose:
+        recipe = pipelines.load_recipe(args.recipe)
+        for kind in kinds:
+            if kind not in recipe:
+                parser.error(
+                    f"--recipe: {recipe['path']} has no [{kind}] settings; run --choose first"
+                )
+    import platform
+
+    report = {
+        "packages": xrayjax.package_versions(),
+        "machine": f"{platform.machine()}, {__import__('os').cpu_count()} cores, {platform.python_implementation()} {platform.python_version()}",
+        "recipe": "chosen by this run" if args.choose else pathlib.Path(recipe["path"]).name,
+        "small": args.small,
+        "split": args.split,
+    }
+    chosen = {}
+    for kind in kinds:
+        settings, entry = run_kind(kind, args, report, recipe)
+        chosen[kind] = (settings, entry)
+    write(report, args)
+    if args.choose and not args.small:
+        data = {
+            "name": "twin-paper-protocol",
+            "chosen_by": "paper_repro/paper_experiment.py --choose",
+            "n_views": args.views,
+            "step_deg": args.step,
+            "split": {
+                "development": {
+                    k: [b for b, _ in bags_of("dev", k, args.bags or 2, 1)] for k in kinds
+                },
+                "test": {k: [b for b, _ in bags_of("test", k, 10, 1)] for k in kinds},
+            },
+        }
+        for kind, (settings, entry) in chosen.items():
+            data[kind] = {
+                "plain": settings["plain"],
+                "G": settings["G"],
+                "development": {
+                    label: {
+                        "pr": r["prf"][0]["pr"],
+                        "re": r["prf"][0]["re"],
+                        "f1": r["prf"][0]["f1"],
+                    }
+                    for label, r in entry["rows"].items()
+                },
+            }
+        pipelines.write_recipe(
+            RECIPE,
+            data,
+            "The paper's protocol on digital-twin recorded sequences: the inspection's settings,\n"
+            "chosen on the development split below by paper_repro/paper_experiment.py --choose\n"
+            "(grid search; F1 at a_o > 0.3 of Q-active, and of Q-active + G for the G settings).\n"
+            "`development` holds the figures (a_o > 0.3) they reached there. Packages: "
+            + ", ".join(f"{k} {v}" for k, v in report["packages"].items()),
+        )
+        log(f"wrote {RECIPE}")
+
+
+if __name__ == "__main__":
+    main()
