@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from xrayjax.evaluation import (
+    box_overlaps,
     evaluate,
     format_table,
     iou,
@@ -53,6 +54,31 @@ def test_iou_matrix_against_loop_and_empty():
             assert table[i, j] == pytest.approx(w * h / (area(a[i]) + area(b[j]) - w * h))
     assert iou_matrix(np.zeros((0, 4)), b).shape == (0, 3)
     assert iou_matrix(a, np.zeros((0, 4))).shape == (5, 0)
+
+
+def test_box_overlaps_equal_iou_matrix_and_give_the_covered_shares():
+    rng = np.random.default_rng(1)
+    xy = rng.uniform(0, 20, (40, 2))
+    a = np.concatenate([xy, xy + rng.uniform(-2, 15, (40, 2))], axis=1)  # some empty boxes
+    a[::5] = a[1]  # identical boxes
+    xy = rng.uniform(0, 20, (30, 2))
+    b = np.concatenate([xy, xy + rng.uniform(-2, 15, (30, 2))], axis=1)
+    out = box_overlaps(a, b)
+    assert out.iou.shape == out.covered_a.shape == out.covered_b.shape == (40, 30)
+    np.testing.assert_array_equal(out.iou, np.asarray(iou_matrix(a, b)))  # float64 here
+    np.testing.assert_array_equal(box_overlaps(b, a).covered_a, out.covered_b.T)
+    # [0,4]x[0,4] holds [1,3]x[1,3]: all of the small box is inside, a quarter of the large
+    small, large = np.array([[1.0, 1, 3, 3]]), np.array([[0.0, 0, 4, 4], [3.0, 3, 3, 5]])
+    got = box_overlaps(small, large)
+    np.testing.assert_array_equal(got.iou, [[0.25, 0.0]])
+    np.testing.assert_array_equal(got.covered_a, [[1.0, 0.0]])
+    np.testing.assert_array_equal(got.covered_b, [[0.25, 0.0]])  # an empty box: 0, not NaN
+    # the boxes' own precision, float64 for integers; empty tables
+    assert box_overlaps(a.astype(np.float32), b.astype(np.float32)).iou.dtype == np.float32
+    assert box_overlaps(np.array([[0, 0, 2, 2]]), np.array([[1, 1, 3, 3]])).iou.dtype == np.float64
+    assert box_overlaps(np.zeros((0, 4)), b).iou.shape == (0, 30)
+    with pytest.raises((ValueError, TypeError), match="boxes_b"):  # TypeError: jaxtyping
+        box_overlaps(a, b[:, :3])
 
 
 def test_match_greedy_by_score_pascal_rule():

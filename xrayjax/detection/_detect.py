@@ -9,6 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 from numpy.typing import ArrayLike
 
+from xrayjax.evaluation import box_overlaps
+
 from ._checks import check_count
 from ._features import Features
 from ._image import to_gray8, working_image
@@ -148,29 +150,13 @@ def match_codebook(model: AISMModel, descriptors: np.ndarray, config: DetectConf
     return feat, idx[feat, slot], 1.0 / per_feature[feat]
 
 
-def _overlap(b: np.ndarray, c: np.ndarray) -> tuple[float, float, float]:
-    """IoU of boxes `b` and `c`, and the fractions of `b`'s and of `c`'s area inside the
-    other."""
-    area = max(b[2] - b[0], 0) * max(b[3] - b[1], 0)
-    other = max(c[2] - c[0], 0) * max(c[3] - c[1], 0)
-    w = max(0.0, min(b[2], c[2]) - max(b[0], c[0]))
-    h = max(0.0, min(b[3], c[3]) - max(b[1], c[1]))
-    inter = w * h
-    union = area + other - inter
-    return (
-        inter / union if union > 0 else 0.0,
-        inter / area if area > 0 else 0.0,
-        inter / other if other > 0 else 0.0,
-    )
-
-
 def _merge(boxes: np.ndarray, scores: np.ndarray, merge_iou: float) -> list[int]:
     keep: list[int] = []
+    overlaps = box_overlaps(boxes, boxes)
     for i in np.argsort(-scores, kind="stable"):
         ok = True
         for j in keep:
-            overlap, inside, _ = _overlap(boxes[i], boxes[j])
-            if overlap > merge_iou or inside > 0.7:
+            if overlaps.iou[i, j] > merge_iou or overlaps.covered_a[i, j] > 0.7:
                 ok = False
                 break
         if ok:
@@ -239,16 +225,20 @@ def join_detections(
                     f"{np.shape(p)} with minimum {p.min() if p.size else None}"
                 )
 
-    def cover(b) -> int:
-        """Index of the first box covering `b` that it overlaps most, -1 for none."""
+    overlaps = box_overlaps(b2, b1)
+
+    def cover(i: int) -> int:
+        """Index of the first box covering second box `i` that it overlaps most, -1 for
+        none."""
         best, best_iou = -1, -1.0
-        for k, c in enumerate(b1):
-            overlap, inside, contains = _overlap(b, c)
-            if (overlap > merge_iou or inside > 0.7 or contains > 0.7) and overlap > best_iou:
+        for k in range(b1.shape[0]):
+            overlap = overlaps.iou[i, k]
+            covered = overlaps.covered_a[i, k] > 0.7 or overlaps.covered_b[i, k] > 0.7
+            if (overlap > merge_iou or covered) and overlap > best_iou:
                 best, best_iou = k, overlap
         return best
 
-    owner = np.array([cover(b) for b in b2], int).reshape(-1)
+    owner = np.array([cover(i) for i in range(b2.shape[0])], int).reshape(-1)
     extra = owner < 0
     boxes = np.concatenate([b1, b2[extra]])
     scores = np.concatenate([s1, s2[extra]])

@@ -7,6 +7,8 @@ from typing import Any
 import numpy as np
 from jaxtyping import ArrayLike
 
+from xrayjax.evaluation import box_overlaps
+
 from ._detect import DetectConfig, detect
 from ._model import AISMModel
 
@@ -58,13 +60,7 @@ def _outside(boxes: np.ndarray, ignore: np.ndarray, max_overlap: float) -> np.nd
     """Detections whose IoU with every `ignore` box is at most `max_overlap`."""
     if ignore.shape[0] == 0 or boxes.shape[0] == 0:
         return np.ones(boxes.shape[0], bool)
-    lo = np.maximum(boxes[:, None, :2], ignore[None, :, :2])
-    hi = np.minimum(boxes[:, None, 2:], ignore[None, :, 2:])
-    inter = np.prod(np.clip(hi - lo, 0, None), axis=2)
-    area = lambda b: np.prod(np.clip(b[:, 2:] - b[:, :2], 0, None), axis=1)  # noqa: E731
-    union = area(boxes)[:, None] + area(ignore)[None, :] - inter
-    iou = np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
-    return iou.max(axis=1) <= max_overlap
+    return box_overlaps(boxes, ignore).iou.max(axis=1) <= max_overlap
 
 
 def threshold_from_negatives(

@@ -6,7 +6,12 @@ from ._evaluate import (
     evaluate as evaluate,
     format_table as format_table,
 )
-from ._iou import iou as iou, iou_matrix as iou_matrix
+from ._iou import (
+    BoxOverlaps as BoxOverlaps,
+    box_overlaps as box_overlaps,
+    iou as iou,
+    iou_matrix as iou_matrix,
+)
 from ._matching import (
     Matching as Matching,
     PrecisionRecall as PrecisionRecall,

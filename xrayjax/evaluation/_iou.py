@@ -1,7 +1,10 @@
 """Intersection over union of axis-aligned boxes."""
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Real
 
 
@@ -10,6 +13,22 @@ def _as_float(x: ArrayLike) -> Array:
     if not jnp.issubdtype(x.dtype, jnp.floating):
         x = x.astype(jnp.result_type(float))
     return x
+
+
+def _intersection_and_areas(a, b, xp):
+    """Intersection area of boxes `a` and `b` (`(..., 4)`, broadcast against each other)
+    and their own areas, with the array namespace `xp` (`numpy` or `jax.numpy`). Boxes are
+    continuous; a box with `x2 < x1` or `y2 < y1` has area 0."""
+    w = xp.maximum(xp.minimum(a[..., 2], b[..., 2]) - xp.maximum(a[..., 0], b[..., 0]), 0)
+    h = xp.maximum(xp.minimum(a[..., 3], b[..., 3]) - xp.maximum(a[..., 1], b[..., 1]), 0)
+    area_a = xp.maximum(a[..., 2] - a[..., 0], 0) * xp.maximum(a[..., 3] - a[..., 1], 0)
+    area_b = xp.maximum(b[..., 2] - b[..., 0], 0) * xp.maximum(b[..., 3] - b[..., 1], 0)
+    return w * h, area_a, area_b
+
+
+def _ratio(num, den, xp):
+    """`num / den`, 0 where `den` is 0."""
+    return xp.where(den > 0, num / xp.where(den > 0, den, 1), 0)
 
 
 def iou(box_a: Real[ArrayLike, "4"], box_b: Real[ArrayLike, "4"]) -> Float[Array, ""]:
@@ -28,13 +47,8 @@ def iou(box_a: Real[ArrayLike, "4"], box_b: Real[ArrayLike, "4"]) -> Float[Array
     """
     a = _as_float(box_a)
     b = _as_float(box_b).astype(a.dtype)
-    w = jnp.maximum(jnp.minimum(a[2], b[2]) - jnp.maximum(a[0], b[0]), 0)
-    h = jnp.maximum(jnp.minimum(a[3], b[3]) - jnp.maximum(a[1], b[1]), 0)
-    inter = w * h
-    area_a = jnp.maximum(a[2] - a[0], 0) * jnp.maximum(a[3] - a[1], 0)
-    area_b = jnp.maximum(b[2] - b[0], 0) * jnp.maximum(b[3] - b[1], 0)
-    union = area_a + area_b - inter
-    return jnp.where(union > 0, inter / jnp.where(union > 0, union, 1), jnp.zeros_like(inter))
+    inter, area_a, area_b = _intersection_and_areas(a, b, jnp)
+    return _ratio(inter, area_a + area_b - inter, jnp)
 
 
 def iou_matrix(
@@ -60,3 +74,54 @@ def iou_matrix(
     if a.shape[0] == 0 or b.shape[0] == 0:
         return jnp.zeros((a.shape[0], b.shape[0]), dtype=a.dtype)
     return jax.vmap(lambda x: jax.vmap(lambda y: iou(x, y))(b))(a)
+
+
+class BoxOverlaps(NamedTuple):
+    """Result of `box_overlaps`: `(N, M)` NumPy tables.
+
+    - `iou`: `[i, j]` the IoU of `boxes_a[i]` and `boxes_b[j]` (as `iou`).
+    - `covered_a`: `[i, j]` the share of `boxes_a[i]`'s area that lies inside `boxes_b[j]`
+      (0 for an empty `boxes_a[i]`).
+    - `covered_b`: `[i, j]` the share of `boxes_b[j]`'s area that lies inside `boxes_a[i]`.
+    """
+
+    iou: np.ndarray
+    covered_a: np.ndarray
+    covered_b: np.ndarray
+
+
+def _host_boxes(boxes: ArrayLike, name: str, letter: str) -> np.ndarray:
+    b = np.asarray(boxes)
+    if not np.issubdtype(b.dtype, np.floating):
+        b = b.astype(np.float64)
+    if b.ndim != 2 or b.shape[-1] != 4:
+        raise ValueError(f"{name}: expected shape ({letter}, 4), got {b.shape}")
+    return b
+
+
+def box_overlaps(boxes_a: Real[ArrayLike, "n 4"], boxes_b: Real[ArrayLike, "m 4"]) -> BoxOverlaps:
+    """The overlaps of every box of `boxes_a` with every box of `boxes_b`, computed on the
+    host: the IoU table of `iou_matrix` in NumPy, in the boxes' own floating precision
+    (float64 for integer boxes; JAX's precision setting plays no part), with the
+    share of each box's area inside the other. For host code that compares overlaps with
+    thresholds (merging detections, leaving out detections on given regions).
+
+    **Arguments:**
+
+    - `boxes_a`: `(N, 4)` boxes `(x1, y1, x2, y2)`.
+    - `boxes_b`: `(M, 4)` boxes.
+
+    **Returns:**
+
+    A `BoxOverlaps` of `(N, M)` tables; empty when N or M is 0.
+    """
+    a = _host_boxes(boxes_a, "boxes_a", "N")
+    b = _host_boxes(boxes_b, "boxes_b", "M")
+    dtype = np.result_type(a.dtype, b.dtype)
+    a, b = a.astype(dtype, copy=False), b.astype(dtype, copy=False)
+    inter, area_a, area_b = _intersection_and_areas(a[:, None, :], b[None, :, :], np)
+    return BoxOverlaps(
+        _ratio(inter, area_a + area_b - inter, np),
+        _ratio(inter, area_a, np),
+        _ratio(inter, area_b, np),
+    )
