@@ -8,10 +8,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int
 
+from xrayjax.detection import POSE_STATES
+
 from ._qlearning import QResult, greedy_policy, normalized_q, value_iteration
 
-STATES = ("DE1", "D1", "DE2", "D2", "GP", "ND")
-"""The states of the pose diagram (as `xrayjax.detection.POSE_STATES`): near edge-on
+STATES = POSE_STATES
+"""The states of the pose diagram (`xrayjax.detection.POSE_STATES`): near edge-on
 (DE1, DE2), intermediate (D1, D2), good pose (GP) and not detected (ND)."""
 
 ACTIONS_DEG = (-60.0, -30.0, -10.0, 10.0, 30.0, 60.0, 90.0)
