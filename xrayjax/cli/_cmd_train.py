@@ -7,8 +7,6 @@ from ._args import float_at_least, int_at_least
 NAME = "train"
 HELP = "train an AISM detector from folders of training crops (and GDXray series' ground truth)"
 
-_IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
@@ -66,13 +64,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _images_in(folder):
     import pathlib
 
+    from xrayjax.data import IMAGE_SUFFIXES
+
     path = pathlib.Path(folder)
     if not path.is_dir():
         raise FileNotFoundError(f"CROPS_DIR {str(path)!r} is not a folder")
-    files = sorted(p for p in path.iterdir() if p.suffix.lower() in _IMAGE_SUFFIXES)
+    files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
     if not files:
         raise FileNotFoundError(
-            f"CROPS_DIR {str(path)!r} holds no image ({', '.join(_IMAGE_SUFFIXES)})"
+            f"CROPS_DIR {str(path)!r} holds no image ({', '.join(IMAGE_SUFFIXES)})"
         )
     return files
 
@@ -84,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from xrayjax.data import read_ground_truth, read_image
+    from xrayjax.data import IMAGE_SUFFIXES, read_ground_truth, read_image
     from xrayjax.detection import TrainConfig, save, train_aism
 
     crops, negatives = [], []
@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
             raise FileNotFoundError(f"--scenes {str(folder)!r} has no ground_truth.txt")
         boxes = read_ground_truth(gt_file)
         for f in sorted(folder.iterdir()):
-            if f.suffix.lower() not in _IMAGE_SUFFIXES:
+            if f.suffix.lower() not in IMAGE_SUFFIXES:
                 continue
             try:
                 k = int(f.stem.rsplit("_", 1)[-1])

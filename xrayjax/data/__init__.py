@@ -5,7 +5,7 @@ from ._ground_truth import (
     read_ground_truth as read_ground_truth,
     write_ground_truth as write_ground_truth,
 )
-from ._images import read_image as read_image
+from ._images import IMAGE_SUFFIXES as IMAGE_SUFFIXES, read_image as read_image
 from ._rig import (
     manipulator_poses as manipulator_poses,
     read_hyperbolic_parameters as read_hyperbolic_parameters,

@@ -8,6 +8,8 @@ import numpy as np
 from jaxtyping import UInt8
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+"""File suffixes (lower case) read as images, in order of preference when one image is
+stored in several formats."""
 
 
 def _to_uint8(image: np.ndarray, path: pathlib.Path) -> np.ndarray:

@@ -13,8 +13,9 @@ from ._textures import handgun_texture, razor_blade_texture
 THREATS = ("handgun", "razor_blade")
 """Threat kinds the twin knows."""
 
-# Object-plane size of a pixel of the GDXray training crops (full-resolution panel, mm/px).
 GDXRAY_CROP_MM_PER_PIXEL = 0.135
+"""Object-plane size of a pixel of the GDXray training crops (full-resolution panel, mm):
+the size `gdxray_threat` gives a crop's threat."""
 _CROP_SERIES = {"handgun": ("B0049", "B0079"), "razor_blade": ("B0051", "B0081")}
 _TEXEL_MM = {"handgun": 0.5, "razor_blade": 0.15}
 _THICKNESS_MM = {"handgun": 28.0, "razor_blade": 0.4}
@@ -122,14 +123,14 @@ def _segment_cluttered(gray: np.ndarray) -> np.ndarray:
 
 def gdxray_crop_paths(root: str | os.PathLike, kind: str) -> list[pathlib.Path]:
     """The training crops of `kind` in a GDXray root (B0049/B0079 or B0051/B0081)."""
+    from xrayjax.data import IMAGE_SUFFIXES
+
     _check_kind(kind)
     root = pathlib.Path(root)
     paths = []
     for series in _CROP_SERIES[kind]:
         folder = root / "Baggages" / series
-        paths += sorted(
-            p for p in folder.glob(f"{series}_*") if p.suffix.lower() in (".jpg", ".png")
-        )
+        paths += sorted(p for p in folder.glob(f"{series}_*") if p.suffix.lower() in IMAGE_SUFFIXES)
     return paths
 
 
