@@ -3,11 +3,12 @@
 Side by side in one run: OpenCV SIFT alone on the full image (the baseline), the whole
 `detect` (which works at its fixed pixel scale) with rotation-aware and with scale-only
 voting, and the voting stage of each: `cast_votes` (vmapped, jitted) against the
-plain-Python reference `cast_votes_loop` on the same matches; then `detect` with the
-settings of the GDXray handgun protocol (optical-density model, support floor) and of its
-razor-blade protocol (working image enlarged twice). Uses GDXray B0044_0001 and models
-trained on B0049 (handgun) and B0051 (razor blade) crops when `XRAYJAX_GDXRAY` is set;
-otherwise a procedurally drawn scene of the same size and a model of its object.
+plain-Python reference `cast_votes_loop` (tests/detection/reference_voting.py) on the
+same matches; then `detect` with the settings of the GDXray handgun protocol
+(optical-density model, support floor) and of its razor-blade protocol (working image
+enlarged twice). Uses GDXray B0044_0001 and models trained on B0049 (handgun) and B0051
+(razor blade) crops when `XRAYJAX_GDXRAY` is set; otherwise a procedurally drawn scene of
+the same size and a model of its object.
 
 Run: `python benchmarks/detection.py [--small]`.
 """
@@ -17,6 +18,7 @@ import dataclasses
 import os
 import pathlib
 import statistics
+import sys
 import time
 
 import cv2
@@ -28,13 +30,16 @@ from xrayjax.detection import (
     DetectConfig,
     TrainConfig,
     cast_votes,
-    cast_votes_loop,
     detect,
     join_detections,
     match_codebook,
     train_aism,
     working_image,
 )
+
+# The loop reference of the voting lives with the tests that check it against `cast_votes`.
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests" / "detection"))
+from reference_voting import cast_votes_loop  # noqa: E402
 
 
 def _median_time(fn, repeats):

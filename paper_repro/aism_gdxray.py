@@ -81,10 +81,11 @@ from xrayjax.detection import (
     TrainConfig,
     detect,
     join_detections,
+    object_transmission,
+    segment_object,
     threshold_from_negatives,
     train_aism,
 )
-from xrayjax.detection._segment import object_transmission, segment_object
 from xrayjax.evaluation import evaluate, format_table, iou_matrix
 
 THETAS = (0.3, 0.4, 0.5)

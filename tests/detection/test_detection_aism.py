@@ -7,22 +7,22 @@ import cv2
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from reference_voting import cast_votes_loop
 
 from xrayjax.detection import (
     DetectConfig,
     TrainConfig,
     cast_votes,
-    cast_votes_loop,
     detect,
     load,
     mean_shift,
     outline_polygon,
     save,
     segment_object,
+    select_modes,
     strongest_bins,
     train_aism,
 )
-from xrayjax.detection._detect import select_modes
 from xrayjax.evaluation import iou
 
 BACKGROUND = 225

@@ -8,10 +8,14 @@ import pytest
 from test_detection_aism import textured_object
 from test_detection_threshold import blobs
 
-from xrayjax.detection import DetectConfig, TrainConfig, train_aism
-from xrayjax.detection._detect import match_codebook
-from xrayjax.detection._model import _over_clutter
-from xrayjax.detection._segment import object_transmission
+from xrayjax.detection import (
+    DetectConfig,
+    TrainConfig,
+    match_codebook,
+    object_transmission,
+    over_clutter,
+    train_aism,
+)
 
 
 def clutter(seed, shape=(420, 520), n=260):
@@ -24,14 +28,14 @@ def test_over_clutter_is_the_product_of_transmissions():
     view[20:40, 30:50] = 50  # transmission 50 / 200 = 0.25
     mask = view < 100
     flat = (np.full((100, 120), 160, np.uint8), np.ones((100, 120), bool))
-    got = _over_clutter(object_transmission(view, mask), mask, [flat], np.random.default_rng(0))
+    got = over_clutter(object_transmission(view, mask), mask, [flat], np.random.default_rng(0))
     want = np.full(view.shape, 160, np.uint8)
     want[20:40, 30:50] = 40  # 160 x 0.25
     np.testing.assert_array_equal(got, want)
     # A patch is taken from the clutter at a random place: on a ramp, the product with the
     # view's transmission is the ramp's patch times it.
     ramp = np.tile(np.arange(120, dtype=np.uint8)[None, :] + 100, (100, 1))
-    got = _over_clutter(
+    got = over_clutter(
         object_transmission(view, mask),
         mask,
         [(ramp, np.ones(ramp.shape, bool))],
@@ -49,7 +53,7 @@ def test_over_clutter_needs_background_under_the_object():
     mask = view < 100
     gray = np.full((100, 120), 160, np.uint8)
     assert (
-        _over_clutter(
+        over_clutter(
             object_transmission(view, mask),
             mask,
             [(gray, np.zeros(gray.shape, bool))],
@@ -59,7 +63,7 @@ def test_over_clutter_needs_background_under_the_object():
     )
     # A clutter image smaller than the view is mirrored out to its size.
     small = (np.full((30, 40), 120, np.uint8), np.ones((30, 40), bool))
-    got = _over_clutter(object_transmission(view, mask), mask, [small], np.random.default_rng(0))
+    got = over_clutter(object_transmission(view, mask), mask, [small], np.random.default_rng(0))
     assert got.shape == view.shape and got[0, 0] == 120 and got[30, 40] == 30
 
 

@@ -8,6 +8,7 @@ from ._detect import (
     detect as detect,
     join_detections as join_detections,
     match_codebook as match_codebook,
+    select_modes as select_modes,
 )
 from ._features import Features as Features, sift as sift
 from ._image import (
@@ -23,6 +24,7 @@ from ._model import (
     TrainConfig as TrainConfig,
     load as load,
     outline_polygon as outline_polygon,
+    over_clutter as over_clutter,
     save as save,
     train_aism as train_aism,
 )
@@ -39,7 +41,11 @@ from ._references import (
     reference_features as reference_features,
     reference_poses as reference_poses,
 )
-from ._segment import segment_object as segment_object
+from ._segment import (
+    background_level as background_level,
+    object_transmission as object_transmission,
+    segment_object as segment_object,
+)
 from ._threshold import (
     false_alarm_threshold as false_alarm_threshold,
     threshold_from_negatives as threshold_from_negatives,
@@ -48,7 +54,6 @@ from ._voting import (
     Modes as Modes,
     Votes as Votes,
     cast_votes as cast_votes,
-    cast_votes_loop as cast_votes_loop,
     dominant_box as dominant_box,
     keypoint_box as keypoint_box,
     mean_shift as mean_shift,

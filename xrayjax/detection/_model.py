@@ -211,17 +211,36 @@ class _View(NamedTuple):
     base: int  # 0: the crop, 1: its mirror image
 
 
-def _over_clutter(
-    t: np.ndarray,
+def over_clutter(
+    transmission: np.ndarray,
     mask: np.ndarray,
     clutter: Sequence[tuple[np.ndarray, np.ndarray]],
     rng: np.random.Generator,
     tries: int = 20,
 ) -> np.ndarray | None:
-    """A view of transmission `t` (`object_transmission`) superposed on a random
-    background patch of one of the `clutter` images (`(gray, background mask)`): `t` times
-    the patch's gray levels. The patch must lie on background under at least 90% of the
-    object `mask`; `None` when no try finds one."""
+    """An object seen over clutter: its transmission times the gray levels of a random
+    background patch of one of the `clutter` images (X-ray transmissions multiply). How
+    training views over clutter are made (`TrainConfig.clutter_copies`).
+
+    The patch, of the object view's size, is drawn at a random place of a random clutter
+    image (an image smaller than the view is mirrored out to its size) until it lies on
+    background under at least 90% of `mask`, at most `tries` times.
+
+    **Arguments:**
+
+    - `transmission`: `(H, W)` transmission of the object view in [0, 1]
+      (`object_transmission`).
+    - `mask`: `(H, W)` bool mask of the object in the view.
+    - `clutter`: `(gray, background)` pairs: an 8-bit clutter image and the bool mask of
+      its pixels that may lie under the object (e.g. not on a threat).
+    - `rng`: the NumPy generator drawing the image and the place.
+    - `tries`: the number of draws.
+
+    **Returns:**
+
+    The `(H, W)` uint8 view, or `None` when no draw lies on background.
+    """
+    t = transmission
     h, w = t.shape
     for _ in range(tries):
         gray, bg = clutter[int(rng.integers(len(clutter)))]
@@ -279,7 +298,7 @@ def _training_features(
         shown = [g]
         if copies:
             t = object_transmission(g, m)
-            shown += [_over_clutter(t, m, clutter, rng) for _ in range(copies)]
+            shown += [over_clutter(t, m, clutter, rng) for _ in range(copies)]
         for image in shown:
             if image is None:
                 continue
