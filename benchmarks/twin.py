@@ -2,8 +2,8 @@
 
 Renders the default bag (`make_bag`, procedural textures) with `xrayjax.sim.sequence` at the
 default binning (552 x 672) and one view at the detector's full 2208 x 2688 pixels, and the
-same line integrals with the NumPy implementation (`xrayjax.sim._reference`, same windows,
-float64) on a few views, timing both in the same run. Prints compile time, warm medians and
+same line integrals with the NumPy implementation (`xrayjax.sim.line_integrals_numpy`, same
+windows, float64) on a few views, timing both in the same run. Prints compile time, warm medians and
 ratios. `--small` renders fewer, smaller views. `--realism` also compares default bags with
 the GDXray baggage scenes of `$XRAYJAX_GDXRAY` (a figure with GDXray images to outputs/,
 never committed, and docs/twin_realism.png: procedural twin bags and the statistics only);
@@ -23,8 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from xrayjax import sim
-from xrayjax.sim._realism import HISTOGRAM_BINS
-from xrayjax.sim._reference import line_integrals_numpy
+from xrayjax.sim import HISTOGRAM_BINS, line_integrals_numpy
 
 
 def _timed(fn, repeat):

@@ -440,8 +440,7 @@ def test_render_vmap_over_gamma_equals_loop_and_display():
 
 
 def test_tone_curve_extends_linearly_and_inverts():
-    from xrayjax.sim._rig import apply_tone, invert_tone
-
+    apply_tone, invert_tone = sim.apply_tone, sim.invert_tone
     rig = sim.Rig()
     knots, tone = np.asarray(sim.TONE_KNOTS), np.asarray(rig.tone)
     density = np.array([-0.4, -0.01, 0.0, 0.02, 0.5, 1.9, knots[-1], knots[-1] + 2.5])

@@ -32,11 +32,25 @@ from ._paper_pose import (
     paper_pose_angles as paper_pose_angles,
     paper_pose_scene as paper_pose_scene,
 )
-from ._realism import bag_mask as bag_mask, bag_statistics as bag_statistics
+from ._realism import (
+    HISTOGRAM_BINS as HISTOGRAM_BINS,
+    MATCHED_BAG_SIDE as MATCHED_BAG_SIDE,
+    NEAR_BLACK as NEAR_BLACK,
+    bag_mask as bag_mask,
+    bag_statistics as bag_statistics,
+)
+from ._reference import line_integrals_numpy as line_integrals_numpy
 from ._render import display as display, line_integrals as line_integrals, render as render
-from ._rig import TONE_KNOTS as TONE_KNOTS, Rig as Rig
+from ._rig import (
+    TONE_KNOTS as TONE_KNOTS,
+    Rig as Rig,
+    apply_tone as apply_tone,
+    invert_tone as invert_tone,
+)
 from ._threats import (
+    GDXRAY_CROP_MM_PER_PIXEL as GDXRAY_CROP_MM_PER_PIXEL,
     THREATS as THREATS,
+    attenuation_from_crop as attenuation_from_crop,
     gdxray_threat as gdxray_threat,
     procedural_threat as procedural_threat,
 )

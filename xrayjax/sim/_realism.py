@@ -5,12 +5,13 @@ from jaxtyping import ArrayLike, UInt8
 
 # A bag pixel is darker than this fraction of the background level.
 _BAG_FRACTION = 0.92
-# Gray levels below this count as near-black (metal, dense electronics).
 NEAR_BLACK = 30
-# Images are rescaled so that the square root of the bag's area is this many pixels before
-# counting SIFT keypoints (densities then compare bags of matched size).
+"""Gray levels below this count as near-black (metal, dense electronics)."""
 MATCHED_BAG_SIDE = 400
+"""`bag_statistics` rescales an image so that the square root of the bag's area is this
+many pixels before counting SIFT keypoints (densities then compare bags of matched size)."""
 HISTOGRAM_BINS = 16
+"""Bins of `bag_statistics`' gray-level histogram over [0, 256)."""
 
 
 def bag_mask(image: UInt8[ArrayLike, "h w"]) -> np.ndarray:

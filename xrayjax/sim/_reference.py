@@ -88,10 +88,14 @@ def _texture_at(texture, x, y, half, mode="constant"):
 
 
 def line_integrals_numpy(scene: Scene, rig, gamma: float, windows: bool = True) -> np.ndarray:
-    """Line integrals of `scene` seen by `rig` at stage angle `gamma` (NumPy, float64).
+    """Line integrals of `scene` seen by `rig` at stage angle `gamma` (NumPy, float64): an
+    implementation of `line_integrals` written independently of the JAX renderer (a loop
+    over objects, vectorised over pixels), to check it against and to time it by.
 
     With `windows`, each object is evaluated only in the pixel window around its projection
     that the JAX renderer uses (same cost model); otherwise over the whole image.
+
+    **Returns:** the `rig.image_shape` array of line integrals.
     """
     from ._render import _groups, _window_sizes
 

@@ -1,5 +1,7 @@
 """The rig: point source, flat-panel detector and rotation stage of the digital twin."""
 
+from collections.abc import Sequence
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -27,10 +29,24 @@ DEFAULT_TONE = (
 )  # fmt: skip
 
 
-def apply_tone(density, knots, tone):
-    """Piecewise-linear `tone` through (`knots`, `tone`), extended linearly at both ends."""
+def apply_tone(
+    density: Array, knots: ArrayLike | Sequence[float], tone: ArrayLike | Sequence[float]
+) -> Array:
+    """The displayed density of optical density `density` under a tone curve: the
+    piecewise-linear curve through (`knots`, `tone`), extended linearly beyond both ends
+    (JAX; differentiable). `Rig` shows `-log(I/I0)` as `apply_tone(-log(I/I0), TONE_KNOTS,
+    rig.tone)`.
+
+    **Arguments:**
+
+    - `density`: optical densities, any shape (a JAX array; its dtype is kept).
+    - `knots`: `(K,)` increasing optical densities (`TONE_KNOTS`), K >= 2.
+    - `tone`: `(K,)` displayed density at each knot (`Rig.tone`).
+
+    **Returns:** the displayed densities, shape and dtype of `density`.
+    """
     k = jnp.asarray(knots, density.dtype)
-    tone = tone.astype(density.dtype)
+    tone = jnp.asarray(tone, density.dtype)
     slope_lo = (tone[1] - tone[0]) / (k[1] - k[0])
     slope_hi = (tone[-1] - tone[-2]) / (k[-1] - k[-2])
     inner = jnp.interp(density, k, tone)
@@ -41,8 +57,14 @@ def apply_tone(density, knots, tone):
     )
 
 
-def invert_tone(displayed, rig: "Rig") -> np.ndarray:
-    """Optical density whose displayed density under `rig.tone` is `displayed` (NumPy)."""
+def invert_tone(displayed: ArrayLike, rig: "Rig") -> np.ndarray:
+    """The optical density `-log(I/I0)` whose displayed density under the tone curve of
+    `rig` (`apply_tone` with `TONE_KNOTS` and `rig.tone`, an increasing curve) is
+    `displayed`: the inverse of the curve, extended linearly beyond both ends (NumPy,
+    float64).
+
+    **Returns:** the optical densities, shape of `displayed`.
+    """
     knots = np.asarray(TONE_KNOTS, float)
     tone = np.asarray(rig.tone, float)
     a = np.asarray(displayed, float)
