@@ -10,8 +10,8 @@ For each threat (handgun, razor blade):
   clutter (as GDXray's B0079 does): the good-pose views of the training bags (seeds
   disjoint from the development and test bags), cut tightly around the threat's box (a
   crop with cluttered border counts as all object). The threat is the procedural one
-  (`procedural_threat`) without GDXray; with `--textures gdxray` (or `auto` and
-  `$XRAYJAX_GDXRAY` set) it is the slab made from real training crops (`gdxray_threat`:
+  (`procedural_threat`) by default; with `--textures gdxray` (GDXray at
+  `$XRAYJAX_GDXRAY`) it is the slab made from real training crops (`gdxray_threat`:
   B0049 for the handgun, B0051 for the razor blade), training on a few of them; test bags
   whose threat comes from a training crop are skipped, so every scored threat comes from
   a held-out crop.
@@ -39,7 +39,7 @@ Writes `paper_repro/results/aism_twin.md`, `.csv`, `.json` and the figure `aism_
 `aism_twin_gdxray.*` and the figure (GDXray-derived pixels) to the git-ignored
 `results/gdxray/`. `--small`: fewer bags, tables only (file names get `_small`).
 
-Run: `python paper_repro/aism_twin.py [--small] [--textures auto|procedural|gdxray]`.
+Run: `python paper_repro/aism_twin.py [--small] [--textures procedural|gdxray]`.
 """
 
 import argparse
@@ -367,10 +367,10 @@ def main(argv=None) -> int:
     parser.add_argument("--small", action="store_true", help="fewer bags (quick run)")
     parser.add_argument(
         "--textures",
-        choices=("auto", "procedural", "gdxray"),
-        default="auto",
-        help="threats and clutter: procedural, from GDXray crops, or gdxray when "
-        "$XRAYJAX_GDXRAY is set (default)",
+        choices=("procedural", "gdxray"),
+        default="procedural",
+        help="threats and clutter: procedural (default), or from the GDXray crops and "
+        "scenes at $XRAYJAX_GDXRAY",
     )
     parser.add_argument("--bags", type=int, default=None, help="test bags per threat")
     args = parser.parse_args(argv)
@@ -379,11 +379,7 @@ def main(argv=None) -> int:
     if args.textures == "gdxray" and not found:
         print("--textures gdxray needs XRAYJAX_GDXRAY set to a GDXray root", file=sys.stderr)
         return 1
-    source = (
-        "gdxray"
-        if args.textures == "gdxray" or (args.textures == "auto" and found)
-        else ("procedural")
-    )
+    source = args.textures
     t_start = time.time()
     rig = sim.Rig()
     # Threat-free bags: three views each as negatives, three further views for the threshold;

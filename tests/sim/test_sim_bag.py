@@ -20,6 +20,13 @@ def _leaves(scene):
     return [np.asarray(x) for x in jax.tree.leaves(scene)]
 
 
+def test_make_bag_textures_are_procedural_unless_asked_for(bag, monkeypatch, tmp_path):
+    # a GDXray folder in the environment changes nothing unless textures="gdxray"
+    monkeypatch.setenv("XRAYJAX_GDXRAY", str(tmp_path))
+    default = sim.make_bag(jax.random.key(7), threat="handgun", n_clutter=6)
+    assert all(np.array_equal(a, b) for a, b in zip(_leaves(bag), _leaves(default), strict=True))
+
+
 def test_make_bag_is_deterministic_and_varies_with_key(bag):
     again = sim.make_bag(jax.random.key(7), threat="handgun", n_clutter=6, textures="procedural")
     other = sim.make_bag(jax.random.key(8), threat="handgun", n_clutter=6, textures="procedural")
@@ -44,10 +51,8 @@ def test_bag_renders_finite_gdxray_like_image(bag):
 
 
 def test_bag_line_integrals_match_the_numpy_reference_without_windows(bag):
-    from xrayjax.sim._reference import line_integrals_numpy
-
     L = np.asarray(sim.line_integrals(bag, RIG, 0.3))
-    reference = line_integrals_numpy(bag, RIG, 0.3, windows=False)
+    reference = sim.line_integrals_numpy(bag, RIG, 0.3, windows=False)
     assert reference.max() > 5.0
     np.testing.assert_allclose(L, reference, rtol=1e-9, atol=1e-9)
 
@@ -63,14 +68,14 @@ def _compilations(caplog):
 def test_bags_share_one_compiled_renderer_and_padding_changes_nothing(bag, caplog):
     import logging
 
-    from xrayjax.sim._bag import _bag_parts
-
     key = jax.random.key(8)
     other = sim.make_bag(key, threat="handgun", n_clutter=6, textures="procedural")
     assert jax.tree.structure(other) == jax.tree.structure(bag)
     assert [x.shape for x in jax.tree.leaves(other)] == [x.shape for x in jax.tree.leaves(bag)]
-    objs, threat = _bag_parts(key, "handgun", 6, 0.5, None, "procedural")
-    unpadded = sim.make_scene(objs, threat=threat, threat_name="handgun")
+    unpadded = sim.make_bag(key, threat="handgun", n_clutter=6, layout=None)
+    assert sum(x.size for x in jax.tree.leaves(unpadded)) < sum(
+        x.size for x in jax.tree.leaves(other)
+    )
     caplog.set_level(logging.WARNING, logger="jax")
     with jax.log_compiles():
         L_bag = sim.line_integrals(bag, RIG, 0.3)  # compiles unless an earlier test did
@@ -169,6 +174,8 @@ def test_make_bag_rejects_bad_arguments(monkeypatch):
         sim.make_bag(key, n_clutter=-1)
     with pytest.raises(ValueError, match="textures"):
         sim.make_bag(key, textures="photoreal")
+    with pytest.raises(ValueError, match="textures"):
+        sim.make_bag(key, textures="auto")
     monkeypatch.delenv("XRAYJAX_GDXRAY", raising=False)
     with pytest.raises(FileNotFoundError, match="XRAYJAX_GDXRAY"):
         sim.make_bag(key, textures="gdxray")
@@ -183,10 +190,8 @@ def test_gdxray_crop_threat_keeps_the_crops_attenuation_and_size(gdxray_root):
     rig = sim.Rig(binning=4)
     threat = sim.gdxray_threat(path, "handgun", rig)
     gray = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    from xrayjax.sim._threats import GDXRAY_CROP_MM_PER_PIXEL, attenuation_from_crop
-
-    atten = attenuation_from_crop(gray)
-    area_mm2 = (atten > 0).sum() * GDXRAY_CROP_MM_PER_PIXEL**2
+    atten = sim.attenuation_from_crop(gray)
+    area_mm2 = (atten > 0).sum() * sim.GDXRAY_CROP_MM_PER_PIXEL**2
     scene = sim.make_scene([], threat=threat, threat_name="handgun")
     L = np.asarray(sim.line_integrals(scene, rig, 0.0, only_threat=True))
     pixel_mm = float(rig.pixel_mm * rig.binning / rig.magnification)  # at the stage axis
@@ -219,28 +224,14 @@ def test_make_bag_with_gdxray_textures(gdxray_root, monkeypatch):
     ]
     assert len(real) >= 4
     assert all(float(jnp.max(t)) > 0 for t in real)
+    # each patch fades to zero at its border: no straight cut edges
+    for t in real:
+        t = np.asarray(t)
+        assert np.all(t[[0, -1], :] == 0.0) and np.all(t[:, [0, -1]] == 0.0)
 
 
-def test_real_patch_detail_keeps_dense_items_whole_and_fades_at_the_border():
-    from xrayjax.sim._patches import _TAPER_PX, _detail, _taper
-
-    rows, cols = 200, 260
-    y, x = np.mgrid[:rows, :cols].astype(float)
-    fabric = 0.4 + 0.002 * x + 0.3 * np.exp(-(((y - 100) / 150) ** 2))  # slowly varying
-    item = 2.5 * (((x - 130) ** 2 + (y - 100) ** 2) <= 20.0**2)  # a dense 40 px disc
-    detail = _detail(fabric + item)
-    # within the fabric's range over the 61 px disc (|gradient| < 0.0026 px^-1: < 0.16); a
-    # Gaussian background of 12 px would leave about 0.6 of the item's 2.5 at its centre
-    assert detail[100, 130] == pytest.approx(2.5, abs=0.16)  # the item's centre is kept whole
-    assert detail[(np.hypot(x - 130, y - 100) > 60)].max() < 0.16  # the fabric is removed
-    w = _taper(96)
-    assert w[0] == 0.0 and w[-1] == 0.0 and np.all(w[_TAPER_PX : 96 - _TAPER_PX] == 1.0)
-    assert np.allclose(w, w[::-1]) and np.all(np.diff(w[: _TAPER_PX + 1]) > 0)
-
-
-def test_real_patch_density_step_restores_the_scene_gray_over_its_fabric():
-    from xrayjax.sim._bag import _density_step
-
+def test_invert_tone_gives_the_density_step_that_restores_a_gray_over_its_fabric():
+    # How a real clutter patch (a displayed step over its fabric) becomes a density step.
     rig = sim.Rig()
     knots = np.asarray(sim.TONE_KNOTS)
     tone = np.asarray(rig.tone)
@@ -256,20 +247,21 @@ def test_real_patch_density_step_restores_the_scene_gray_over_its_fabric():
     for _ in range(60):
         mid = (lo + hi) / 2
         lo, hi = np.where(shown(mid) < fabric, mid, lo), np.where(shown(mid) < fabric, hi, mid)
-    step = _density_step(detail, fabric, rig)
+    g = float(rig.gain)
+
+    def density_step(detail, fabric):
+        return sim.invert_tone((fabric + detail) / g, rig) - sim.invert_tone(fabric / g, rig)
+
+    step = density_step(detail, fabric)
     np.testing.assert_allclose(shown(lo + step), fabric + detail, atol=1e-9)
     # a dense fabric needs a larger density step for the same displayed step (concave curve)
-    assert (
-        _density_step(np.array([1.0]), np.array([1.5]), rig)[0]
-        > _density_step(np.array([1.0]), np.array([0.0]), rig)[0]
-    )
-    assert np.all(_density_step(np.zeros(3), np.ones(3), rig) == 0.0)
+    assert density_step(1.0, 1.5) > density_step(1.0, 0.0)
+    assert np.all(density_step(np.zeros(3), np.ones(3)) == 0.0)
 
 
 def _dark_ratio(gray):
     """Median gray of the segmented object over its crop's background level."""
-    from xrayjax.detection import segment_object
-    from xrayjax.detection._segment import background_level
+    from xrayjax.detection import background_level, segment_object
 
     return float(np.median(gray[segment_object(gray)])) / background_level(gray)
 

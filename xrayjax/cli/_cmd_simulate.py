@@ -39,11 +39,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--textures",
-        choices=("auto", "procedural", "gdxray"),
-        default="auto",
-        help="textures of the threat and clutter: procedural, from GDXray (the threat from "
-        "training crops, part of the clutter from baggage scenes), or auto (GDXray when "
-        "XRAYJAX_GDXRAY is set)",
+        choices=("procedural", "gdxray"),
+        default="procedural",
+        help="textures of the threat and clutter: procedural (default) or from GDXray at "
+        "XRAYJAX_GDXRAY (the threat from training crops, part of the clutter from baggage "
+        "scenes)",
     )
     parser.add_argument(
         "--relief",

@@ -538,8 +538,9 @@ def make_bag(
     n_clutter: int | None = None,
     difficulty: float = 0.5,
     rig: Rig | None = None,
-    textures: str = "auto",
+    textures: str = "procedural",
     relief: bool = False,
+    layout: Layout | None = BAG_LAYOUT,
 ) -> Scene:
     """A backpack with clutter and, optionally, a threat at a random 3D pose.
 
@@ -549,9 +550,9 @@ def make_bag(
     placed by rejection sampling without gross 3D overlaps. The threat's plate normal is within
     about 26 degrees of horizontal, so turning the stage sweeps it from face-on to edge-on.
     With difficulty, the number of items and clothes grows and dense electronics are put next
-    to the threat more often. Every bag has the group sizes of `BAG_LAYOUT` (zero-density
-    placeholders fill them up), so bags of one threat kind and texture source render with
-    one compiled renderer.
+    to the threat more often. Every bag has the group sizes of `layout` (by default
+    `BAG_LAYOUT`; zero-density placeholders fill them up), so bags of one threat kind and
+    texture source render with one compiled renderer.
 
     Not jittable (textures are drawn with NumPy); deterministic given `key`.
 
@@ -562,17 +563,19 @@ def make_bag(
     - `n_clutter`: number of clutter items (default `10 + 16 * difficulty`).
     - `difficulty`: in [0, 1].
     - `rig`: the rig real-crop attenuation is calibrated to (default `Rig()`).
-    - `textures`: "procedural", "gdxray" (threat from real training crops and part of the
-      clutter from real baggage scenes, away from their threats, read from `$XRAYJAX_GDXRAY`
-      at run time), or "auto" (gdxray when that folder exists). Images rendered from
-      "gdxray" bags contain GDXray-derived pixels: do not redistribute them.
+    - `textures`: "procedural" (the default: no data read) or "gdxray" (threat from real
+      training crops and part of the clutter from real baggage scenes, away from their
+      threats, read from `$XRAYJAX_GDXRAY` at run time). Images rendered from "gdxray" bags
+      contain GDXray-derived pixels: do not redistribute them.
     - `relief`: a handgun of solid steel with its thickness profile (a height field, see
       `procedural_threat`) rather than a plate of varying fill.
+    - `layout`: the group sizes (`make_scene`'s `layout`); `None`: each group as large as
+      its objects need (a renderer compiled for this bag alone).
 
     **Returns:** a `Scene`.
     """
     objs, threat_slab = _bag_parts(key, threat, n_clutter, difficulty, rig, textures, relief)
-    return make_scene(objs, threat=threat_slab, threat_name=threat, layout=BAG_LAYOUT)
+    return make_scene(objs, threat=threat_slab, threat_name=threat, layout=layout)
 
 
 def _bag_parts(key, threat, n_clutter, difficulty, rig, textures, relief=False):
@@ -583,15 +586,15 @@ def _bag_parts(key, threat, n_clutter, difficulty, rig, textures, relief=False):
         raise ValueError(f"difficulty: expected a value in [0, 1], got {difficulty}")
     if n_clutter is not None and (not isinstance(n_clutter, int) or n_clutter < 0):
         raise ValueError(f"n_clutter: expected a non-negative integer, got {n_clutter!r}")
-    if textures not in ("auto", "procedural", "gdxray"):
-        raise ValueError(f"textures: expected 'auto', 'procedural' or 'gdxray', got {textures!r}")
-    gdxray_root = os.environ.get("XRAYJAX_GDXRAY")
-    found = gdxray_root is not None and pathlib.Path(gdxray_root).is_dir()
-    if textures == "gdxray" and not found:
-        raise FileNotFoundError(
-            "textures: 'gdxray' needs XRAYJAX_GDXRAY set to a GDXray root folder"
-        )
-    source = "gdxray" if (textures == "gdxray" or (textures == "auto" and found)) else "procedural"
+    if textures not in ("procedural", "gdxray"):
+        raise ValueError(f"textures: expected 'procedural' or 'gdxray', got {textures!r}")
+    gdxray_root = None
+    if textures == "gdxray":
+        gdxray_root = os.environ.get("XRAYJAX_GDXRAY")
+        if gdxray_root is None or not pathlib.Path(gdxray_root).is_dir():
+            raise FileNotFoundError(
+                "textures: 'gdxray' needs XRAYJAX_GDXRAY set to a GDXray root folder"
+            )
     rig = Rig() if rig is None else rig
     seed = int(jax.random.randint(key, (), 0, 2**31 - 1))
     rng = np.random.default_rng(seed)
@@ -603,7 +606,7 @@ def _bag_parts(key, threat, n_clutter, difficulty, rig, textures, relief=False):
     packer = _Packer(rng, half)
     threat_slab = None
     if threat is not None:
-        proto = _threat_slab(threat, rng, source, rig, gdxray_root, relief)
+        proto = _threat_slab(threat, rng, textures, rig, gdxray_root, relief)
         th_half = np.asarray(proto.half_size[0])
         th_t = float(proto.thickness[0])
         center, R = _threat_pose(rng, half, th_half, th_t)
@@ -620,7 +623,7 @@ def _bag_parts(key, threat, n_clutter, difficulty, rig, textures, relief=False):
         packer.spheres.append((center, float(np.linalg.norm(th_half)) * 0.6))
         if rng.random() < difficulty:  # a dense item right next to the threat
             _electronics(rng, packer, objs, near=center)
-    if source == "gdxray":
+    if textures == "gdxray":
         _real_patches(rng, packer, objs, gdxray_root, int(round(4 + 4 * difficulty)), rig)
     funcs, weights = zip(*_CLUTTER, strict=True)
     p = np.asarray(weights) / np.sum(weights)
