@@ -1,7 +1,10 @@
 """Refinement of P: image pipeline accuracy on held-out points, robust losses, monotone cost,
 agreement with scipy.optimize.least_squares, failure reporting and error paths."""
 
+import logging
+
 import equinox as eqx
+import jax
 import numpy as np
 import optimistix as optx
 import pytest
@@ -131,18 +134,17 @@ def test_poor_or_failed_fits_are_not_successes():
     assert stopped.result != optx.RESULTS.successful and not bool(stopped.success)
 
 
-def test_jit_and_no_retrace():
+def test_jit_and_no_retrace(caplog):
     P, X, x, _ = corrupted(8, fraction=0.0, noise=0.2)
     P0 = dlt(X, x)
     f64 = refine_projection(P0, X, x)
     jitted = eqx.filter_jit(lambda P0, X, x: refine_projection(P0, X, x).rms)
     assert float(jitted(P0, X, x)) == pytest.approx(float(f64.rms), abs=1e-9)
-    from xrayjax.calibration import _refine
-
-    compiled = _refine._refine._cached._cache_size()
-    for shift in (0.1, 0.2):  # new data of the same shapes: no new compilation
-        refine_projection(P0, X, x + shift)
-    assert _refine._refine._cached._cache_size() == compiled
+    caplog.set_level(logging.WARNING, logger="jax")
+    with jax.log_compiles():
+        for shift in (0.1, 0.2):  # new data of the same shapes: no new compilation
+            refine_projection(P0, X, x + shift)
+    assert not [r for r in caplog.records if "Compiling" in r.getMessage()]
 
 
 FLOAT32_SCRIPT = """

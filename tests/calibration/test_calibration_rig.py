@@ -1,5 +1,6 @@
 """calibrate_rig recovers the digital twin's rig, off-axis targets and tilted stage axes."""
 
+import logging
 import math
 
 import cv2
@@ -51,7 +52,7 @@ def test_stage_rig_equals_the_twins_projection():
         )
 
 
-def test_calibrate_rig_recovers_the_twin():
+def test_calibrate_rig_recovers_the_twin(caplog):
     rig = Rig(offset_mm=(1.5, -0.8))
     X = target()
     rng = np.random.default_rng(1)
@@ -95,11 +96,10 @@ def test_calibrate_rig_recovers_the_twin():
     assert fit.view_rms.shape == (18,) and (np.asarray(fit.view_rms) < 0.3).all()
     assert fit.covariance.shape == (30, 30)
     # new data of the same shapes and new tolerances reuse the compiled fit
-    from xrayjax.calibration import _rig
-
-    compiled = _rig._calibrate._cached._cache_size()
-    again = calibrate_rig([x + 0.05 for x in xs], GAMMAS, X, rtol=1e-6, atol=1e-6, max_rms=2.0)
-    assert _rig._calibrate._cached._cache_size() == compiled
+    caplog.set_level(logging.WARNING, logger="jax")
+    with jax.log_compiles():
+        again = calibrate_rig([x + 0.05 for x in xs], GAMMAS, X, rtol=1e-6, atol=1e-6, max_rms=2.0)
+    assert not [r for r in caplog.records if "Compiling" in r.getMessage()]
     assert float(again.rms) == pytest.approx(float(fit.rms), abs=1e-3)
 
 

@@ -1,14 +1,15 @@
 """The `xrayjax` command: subcommand discovery and `xrayjax info`."""
 
+import re
 import subprocess
 import sys
+from importlib.metadata import entry_points
 
 import jax
 import pytest
 
 from xrayjax import __version__
 from xrayjax.cli import main
-from xrayjax.cli._main import build_parser
 
 
 def test_info_reports_version_backend_float64_and_gdxray(capsys, tmp_path, monkeypatch):
@@ -28,12 +29,19 @@ def test_info_says_when_gdxray_is_missing(capsys, tmp_path, monkeypatch):
     assert f"GDXray: not found at {missing}" in capsys.readouterr().out
 
 
-def test_every_subcommand_is_registered():
-    parser = build_parser()
-    sub = next(a for a in parser._actions if a.dest == "command")
-    assert "info" in sub.choices
-    for name, p in sub.choices.items():
-        assert p.description, name
+def test_every_subcommand_is_registered(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["--help"])
+    assert info.value.code == 0
+    listing = capsys.readouterr().out.split("COMMAND\n", 2)[-1]
+    names = re.findall(r"^ {4}(\w+)", listing, re.MULTILINE)
+    assert {"info", "repro", "simulate"} <= set(names)
+    for name in names:
+        with pytest.raises(SystemExit) as info:
+            main([name, "--help"])
+        assert info.value.code == 0
+        usage, description = capsys.readouterr().out.split("\n\n")[:2]
+        assert usage.startswith(f"usage: xrayjax {name}") and description.strip(), name
 
 
 def test_no_subcommand_prints_help_and_fails(capsys):
@@ -48,8 +56,11 @@ def test_unknown_subcommand_is_an_error():
 
 
 def test_console_script_entry_point_runs():
+    (script,) = entry_points(group="console_scripts", name="xrayjax")
+    module, function = script.value.split(":")
+    code = f"import sys; from {module} import {function}; sys.exit({function}())"
     result = subprocess.run(
-        [sys.executable, "-m", "xrayjax.cli._main", "--version"],
+        [sys.executable, "-c", code, "--version"],
         capture_output=True,
         text=True,
         check=False,
