@@ -36,4 +36,5 @@ from ._sequences import (
     detection_centers as detection_centers,
     record_sequence as record_sequence,
 )
+from ._series import Series as Series, read_series as read_series, record_series as record_series
 from ._twin_sequences import twin_bag_sequence as twin_bag_sequence

@@ -3,3 +3,4 @@ Q matrix."""
 
 from ._ablation import discount_ablation_figure as discount_ablation_figure
 from ._figures import plot_inspection as plot_inspection, plot_q_matrix as plot_q_matrix
+from ._inspection_views import inspection_views_figure as inspection_views_figure
