@@ -66,6 +66,8 @@ PAPER = {  # Tables 3 and 4 (Pr, Re, F1 at a_o > 0.3, 0.4, 0.5)
         ],
     },
 }
+# The quick run's reference poses: the face-on alpha and two betas of each gamma group.
+SMALL_REFERENCES = {"alphas": (180.0,), "betas": (0.0, 60.0)}
 ROWS = (  # label, strategy, G
     ("single view", "single", False),
     ("Q-active", "q", False),
@@ -93,8 +95,11 @@ def bags_of(split: str, kind: str, n_bags: int, n_free: int):
 
 
 def cache_key(kind, seed, threat, args) -> str:
+    """What a cached sequence depends on: the bag, the sequence, the run's size (quick
+    detector and reference grid) and the package versions."""
+    size = [args.small, SMALL_REFERENCES] if args.small else [args.small]
     text = json.dumps(
-        [kind, seed, threat, args.views, args.step, args.small, xrayjax.package_versions()],
+        [kind, seed, threat, args.views, args.step, *size, xrayjax.package_versions()],
         sort_keys=True,
     )
     return hashlib.sha1(text.encode()).hexdigest()[:12]
@@ -128,8 +133,9 @@ class Sequences:
         self.detect_config = recipe.detect
         self.train_s = time.time() - t0
         t0 = time.time()
+        grid = SMALL_REFERENCES if self.args.small else {}
         self.references = pipelines.paper_reference_poses(
-            self.kind, self.rig, self.model, float("inf")
+            self.kind, self.rig, self.model, float("inf"), **grid
         )
         self.reference_s = time.time() - t0
         log(f"{self.kind}: {len(self.references)} paper reference poses, {self.reference_s:.0f} s")
@@ -376,6 +382,8 @@ def pct(v, q):
 
 
 def write(report, args):
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
     suffix = ("_small" if args.small else "") + ("_dev" if args.split == "dev" else "")
     if args.bags and not args.small and args.split == "test" and args.bags != 2:
         suffix += f"_{args.bags}bags"
@@ -459,15 +467,13 @@ def write(report, args):
                 f"| {c} | {cell(d['d0_true'])} | {cell(d['d0_false'])} | {cell(d['d1_true'])} | {cell(d['d1_false'])} |"
             )
         L.append("")
-    md = RESULTS / f"paper_experiment{suffix}.md"
+    md = out / f"paper_experiment{suffix}.md"
     md.write_text("\n".join(L))
     slim = {k: v for k, v in report.items()}
-    (RESULTS / f"paper_experiment{suffix}.json").write_text(
-        json.dumps(slim, indent=1, default=float)
-    )
+    (out / f"paper_experiment{suffix}.json").write_text(json.dumps(slim, indent=1, default=float))
     log(f"wrote {md}")
     if not args.small and args.split == "test":
-        bars(report, RESULTS / f"paper_experiment_bars{suffix.replace('_test', '')}.png")
+        bars(report, out / f"paper_experiment_bars{suffix.replace('_test', '')}.png")
 
 
 def bars(report, path):
@@ -515,12 +521,23 @@ def main(argv=None):
     parser.add_argument("--cache", default=str(ROOT / "outputs" / "paper_experiment"))
     parser.add_argument("--fresh", action="store_true", help="ignore cached sequences")
     parser.add_argument("--bootstrap", type=int, default=1000, help="bootstrap replicates")
+    parser.add_argument("--out", default=str(RESULTS), help="results folder")
+    parser.add_argument(
+        "--record-only", action="store_true", help="only record (and cache) the sequences"
+    )
     args = parser.parse_args(argv)
     args.split = "dev" if args.choose else "test"
     args.views, args.step = (36, 10.0) if args.small else (180, 2.0)
     if args.bags is not None and args.bags < 1:
         parser.error(f"--bags: expected >= 1, got {args.bags}")
     kinds = THREATS if args.threat == "both" else (args.threat,)
+    if args.record_only:
+        for kind in kinds:
+            source = Sequences(kind, args)
+            for seed, threat in bags_of(args.split, kind, args.bags or (1 if args.small else 2), 1):
+                source.get(seed, threat)
+                log(f"{kind}: bag {seed} ({threat or 'no threat'}) recorded")
+        return 0
     recipe = None
     if not args.choose:
         recipe = pipelines.load_recipe(args.recipe)

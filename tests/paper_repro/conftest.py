@@ -1,16 +1,15 @@
 """The paper_repro scripts, loaded as modules for their tests."""
 
 import importlib.util
+import pathlib
 
 import pytest
 
-from xrayjax.cli._cmd_repro import paper_repro_dir
+PAPER_REPRO = pathlib.Path(__file__).resolve().parents[2] / "paper_repro"
 
 
 def _load(name: str):
-    spec = importlib.util.spec_from_file_location(
-        f"{name}_under_test", paper_repro_dir() / f"{name}.py"
-    )
+    spec = importlib.util.spec_from_file_location(f"{name}_under_test", PAPER_REPRO / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -24,3 +23,8 @@ def aism_gdxray():
 @pytest.fixture(scope="module")
 def aism_twin():
     return _load("aism_twin")
+
+
+@pytest.fixture(scope="module")
+def paper_experiment():
+    return _load("paper_experiment")

@@ -5,18 +5,18 @@ seeds (disjoint from every other script's)."""
 import importlib.util
 import itertools
 import math
+import pathlib
 
 import numpy as np
 import pytest
 
 from xrayjax import active
-from xrayjax.cli._cmd_repro import paper_repro_dir
+
+PAPER_REPRO = pathlib.Path(__file__).resolve().parents[2] / "paper_repro"
 
 
 def _load(name):
-    spec = importlib.util.spec_from_file_location(
-        f"{name}_under_test", paper_repro_dir() / f"{name}.py"
-    )
+    spec = importlib.util.spec_from_file_location(f"{name}_under_test", PAPER_REPRO / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module

@@ -2,19 +2,19 @@
 
 import importlib.util
 import json
+import pathlib
 
 import numpy as np
 import pytest
 
 from xrayjax import active
-from xrayjax.cli._cmd_repro import paper_repro_dir
+
+PAPER_REPRO = pathlib.Path(__file__).resolve().parents[2] / "paper_repro"
 
 
 @pytest.fixture(scope="module")
 def table1():
-    spec = importlib.util.spec_from_file_location(
-        "table1_under_test", paper_repro_dir() / "table1.py"
-    )
+    spec = importlib.util.spec_from_file_location("table1_under_test", PAPER_REPRO / "table1.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module

@@ -14,7 +14,6 @@ import operator
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, NamedTuple, SupportsIndex
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -212,14 +211,14 @@ def _nearest(positions: np.ndarray, current: float, target: float) -> int:
     return int(np.lexsort((np.arange(positions.size), turn, distance))[0])
 
 
-@eqx.filter_jit
+@jax.jit
 def _epipolar_distances(P_a, P_b, m_a, ms_b):
     """eq. 5: distances in view b of `ms_b` `(N, 2)` to the epipolar line of `m_a`."""
     F = xg.fundamental_from_projections(P_a, P_b)
     return jax.vmap(xg.epipolar_distance, in_axes=(None, None, 0))(F, m_a, ms_b)
 
 
-@eqx.filter_jit
+@jax.jit
 def _transfer_distances(P_a, P_b, P_c, m_a, m_b, ms_c):
     """eq. 6: distances in view c of `ms_c` `(N, 2)` to the transfer of `(m_a, m_b)`."""
     T = xg.trifocal_from_projections(P_a, P_b, P_c)
@@ -227,11 +226,29 @@ def _transfer_distances(P_a, P_b, P_c, m_a, m_b, ms_c):
     return jnp.sqrt(jnp.sum((ms_c - x[None, :]) ** 2, axis=-1))
 
 
-def _padded(ms: np.ndarray, n: int) -> jnp.ndarray:
+_MEMO: dict[tuple, np.ndarray] = {}
+_MEMO_SIZE = 200_000
+
+
+def _memo(function, *arrays) -> np.ndarray:
+    """`function(*arrays)` as a NumPy array, remembered by the arrays' values: replays of
+    recorded sequences meet the same pairs and triples of views again and again, and one
+    jitted call costs far more than a lookup."""
+    arrays = tuple(np.ascontiguousarray(a, dtype=float) for a in arrays)
+    key = (function.__name__, *(a.tobytes() for a in arrays))
+    out = _MEMO.get(key)
+    if out is None:
+        if len(_MEMO) >= _MEMO_SIZE:
+            _MEMO.clear()
+        out = _MEMO[key] = np.asarray(function(*arrays))
+    return out
+
+
+def _padded(ms: np.ndarray, n: int) -> np.ndarray:
     # A fixed number of rows keeps the jitted distances from recompiling per view.
     out = np.zeros((n, 2))
     out[: ms.shape[0]] = ms
-    return jnp.asarray(out)
+    return out
 
 
 def _check_positions(positions_deg: Any) -> np.ndarray:
@@ -347,16 +364,22 @@ def _track(records: list[_Record], track: list[tuple[int, int]], config: PaperLo
     last = records[s_last].view
     ms = _padded(view.centers, n)
     k = view.scores.size
-    d0 = np.asarray(_epipolar_distances(last.P, view.P, last.centers[c_last], ms))[:k]
+    d0 = _memo(_epipolar_distances, last.P, view.P, last.centers[c_last], ms)[:k]
     new.d0 = d0
     ok = d0 < config.eps0
     if len(track) >= 2:
         s_prev, c_prev = track[-2]
         prev = records[s_prev].view
-        d1 = _transfer_distances(
-            prev.P, last.P, view.P, prev.centers[c_prev], last.centers[c_last], ms
+        d1 = _memo(
+            _transfer_distances,
+            prev.P,
+            last.P,
+            view.P,
+            prev.centers[c_prev],
+            last.centers[c_last],
+            ms,
         )
-        new.d1 = np.asarray(d1)[:k]
+        new.d1 = d1[:k]
         ok &= new.d1 < config.eps1
     if ok.any():
         j = int(np.argmax(ok))

@@ -19,6 +19,11 @@ SCRIPTS = (
     ("aism_twin", "Tables 3/4 on the twin: AISM at good and bad poses", False),
     ("active_twin", "Table 1 and Figs. 10/12 on the twin: Q matrix, strategies, d0/d1", False),
     ("table1", "Tables 1/2 from the paper's state graph: Q (eq. 3), next best views, eta", False),
+    (
+        "paper_experiment",
+        "Tables 3/4 and Figs. 10/12 by the paper's protocol on twin recorded sequences",
+        False,
+    ),
 )
 
 

@@ -7,10 +7,11 @@ import dataclasses
 import time
 from collections.abc import Mapping, Sequence
 
+import jax
 import numpy as np
 
 from xrayjax.active import PaperInspection, PaperLoopConfig, paper_inspect
-from xrayjax.evaluation import iou_matrix
+from xrayjax.evaluation import iou
 
 from ._sequences import CENTERS, RecordedSequence
 
@@ -111,6 +112,7 @@ def outcomes(sequences: Sequence[RecordedSequence], result: Replay) -> Outcomes:
     overlap = np.zeros((b, s))
     views = np.zeros((b, s), int)
     valid = np.zeros((b, s), bool)
+    where, boxes, truths = [], [], []
     for i, (seq, row) in enumerate(zip(sequences, result.inspections, strict=True)):
         for j, ins in enumerate(row):
             valid[i, j] = True
@@ -120,9 +122,13 @@ def outcomes(sequences: Sequence[RecordedSequence], result: Replay) -> Outcomes:
                 continue
             detected[i, j] = True
             if seq.truth is not None:
-                view = ins.steps[ins.final_step].index
-                box = np.asarray(ins.final_box, float)[None]
-                overlap[i, j] = float(np.asarray(iou_matrix(box, seq.truth[view][None]))[0, 0])
+                where.append((i, j))
+                boxes.append(np.asarray(ins.final_box, float))
+                truths.append(seq.truth[ins.steps[ins.final_step].index])
+    if where:  # one vectorised call of eq. 7 for all final detections
+        a_o = np.asarray(jax.vmap(iou)(np.stack(boxes), np.stack(truths)))
+        rows, cols = np.asarray(where).T
+        overlap[rows, cols] = a_o
     return Outcomes(threat, detected, overlap, views, valid)
 
 

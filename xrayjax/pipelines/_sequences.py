@@ -169,7 +169,7 @@ class RecordedSequence:
 def record_sequence(
     name: str,
     images: Sequence[Any] | Callable[[int], Any],
-    positions_deg: Sequence[float],
+    positions_deg: Sequence[float] | np.ndarray,
     P: np.ndarray,
     detect: Callable[[Any], Detections],
     pose: Callable[[Detections, int], tuple[str, float]],

@@ -1,0 +1,89 @@
+"""paper_repro/paper_experiment.py: the choice of settings on development sequences, and the
+quick run of the whole protocol on the twin."""
+
+import json
+
+import numpy as np
+import pytest
+
+from xrayjax import pipelines, sim
+
+N = 36
+RIG = sim.Rig()
+POSITIONS = 10.0 * np.arange(N)
+PS = np.stack([np.asarray(RIG.projection(np.deg2rad(g))) for g in POSITIONS])
+TRUTH = np.tile(np.array([100.0, 100.0, 200.0, 220.0]), (N, 1))
+
+
+def view(boxes, scores, states):
+    boxes = np.asarray(boxes, float).reshape(-1, 4)
+    centres = 0.5 * (boxes[:, :2] + boxes[:, 2:])
+    return pipelines.ViewRecord(
+        boxes,
+        np.asarray(scores, float),
+        tuple(states),
+        np.zeros(len(states)),
+        {c: centres for c in pipelines.CENTERS},
+    )
+
+
+def test_choose_separates_true_detections_from_false_alarms(paper_experiment):
+    # True detections score 5 in every view; the threat-free bag holds a false alarm of
+    # score 1 in every view: only a threshold above 1 and at most 5 keeps F1 = 1.
+    threat = pipelines.RecordedSequence(
+        "t",
+        POSITIONS,
+        PS,
+        TRUTH,
+        None,
+        tuple(view([TRUTH[0]], [5.0], ["GP"]) for _ in range(N)),
+    )
+    far = [400.0, 300.0, 450.0, 380.0]
+    free = pipelines.RecordedSequence(
+        "f", POSITIONS, PS, None, None, tuple(view([far], [1.0], ["GP"]) for _ in range(N))
+    )
+    settings, grid = paper_experiment.choose([threat, free], paper_experiment.paper_policy(), True)
+    t = settings["plain"]["score_threshold"]
+    assert 1.0 < t <= 5.0
+    assert grid["best_plain"]["f1_all"] == pytest.approx(1.0)
+    assert grid["best_plain"]["false_alarms"] == 0.0
+    # A threshold that keeps the false alarms is worse on the grid.
+    worse = [g for g in grid["plain"] if g["score_threshold"] <= 1.0]
+    assert worse and all(g["f1_all"] < 1.0 for g in worse)
+    assert 1.0 < settings["G"]["score_threshold"] <= 5.0
+
+
+def test_paper_policy_is_table2_first(paper_experiment):
+    policy = paper_experiment.paper_policy()
+    assert {s: r[0] for s, r in policy.items()} == {
+        "DE1": -30.0,
+        "D1": 60.0,
+        "DE2": 30.0,
+        "D2": -60.0,
+        "ND": 60.0,
+    }
+
+
+@pytest.mark.slow
+def test_quick_run_of_the_protocol(paper_experiment, tmp_path):
+    paper_experiment.main(
+        ["--small", "--out", str(tmp_path), "--cache", str(tmp_path / "cache"), "--bootstrap", "50"]
+    )
+    report = json.loads((tmp_path / "paper_experiment_small.json").read_text())
+    for kind in ("handgun", "razor_blade"):
+        rows = report[kind]["rows"]
+        assert list(rows) == ["single view", "Q-active", "R-active", "Q-active + G", "R-active + G"]
+        n_p = rows["single view"]["prf"][0]["n_p"]
+        assert n_p == 36  # one bag with the threat, every view a start
+        for label, r in rows.items():
+            p = r["prf"][0]
+            assert p["n_p"] == n_p and 0 <= p["tp"] <= n_p
+            assert 1.0 <= r["mean_views"] <= (1.0 if label == "single view" else 8.0)
+            lo, hi = r["intervals"][0]["f1"]
+            assert lo <= p["f1"] + 1e-12 and p["f1"] <= hi + 1e-12
+            # Recall falls as the overlap threshold rises (eq. 7).
+            tps = [x["tp"] for x in r["prf"]]
+            assert tps == sorted(tps, reverse=True)
+        cm = np.array(report[kind]["confusion"]["matrix"])
+        assert cm.sum() == 36
+    assert (tmp_path / "paper_experiment_small.md").read_text().count("| Q-active + G |") == 2
