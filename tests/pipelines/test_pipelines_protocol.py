@@ -179,6 +179,7 @@ def test_recipe_round_trip_and_errors(tmp_path):
         "flag": True,
         "split": {"development": {"handgun": [1, 2]}},
         "handgun": {"plain": {"score_threshold": 2.5, "center": 'a "b"'}},
+        "rows": {"Q-active + G": {"f1": 0.5}, "a.b": 1},
     }
     path = tmp_path / "r.toml"
     pipelines.write_recipe(path, data, "a header\nsecond line")

@@ -4,6 +4,7 @@ figures they reached (the repository's `recipes/` folder; read with the standard
 import math
 import os
 import pathlib
+import re
 import tomllib
 from typing import Any
 
@@ -68,6 +69,10 @@ def _value(v: Any) -> str:
     raise TypeError(f"recipe values: cannot write {type(v).__name__}")
 
 
+def _key(k: str) -> str:
+    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else _value(str(k))
+
+
 def dumps_recipe(data: dict[str, Any], header: str = "") -> str:
     """TOML text of nested dicts of numbers, strings, booleans and lists (tables after
     plain keys), with `header` as leading comment lines."""
@@ -78,10 +83,10 @@ def dumps_recipe(data: dict[str, Any], header: str = "") -> str:
         if prefix and plain:
             lines.extend(["", f"[{prefix}]"])
         for k, v in plain.items():
-            lines.append(f"{k} = {_value(v)}")
+            lines.append(f"{_key(k)} = {_value(v)}")
         for k, v in d.items():
             if isinstance(v, dict):
-                table(f"{prefix}.{k}" if prefix else k, v)
+                table(f"{prefix}.{_key(k)}" if prefix else _key(k), v)
 
     table("", {k: v for k, v in data.items() if k != "path"})
     return "\n".join(lines) + "\n"
