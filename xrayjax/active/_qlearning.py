@@ -36,7 +36,7 @@ class QResult(eqx.Module):
     residual: Float[Array, ""]
 
 
-def _check_mdp(transitions, rewards, allowed, discount: float, terminal=None):
+def _check_mdp(transitions, rewards, allowed, discount, terminal=None):
     if transitions.ndim != 3 or transitions.shape[0] != transitions.shape[2]:
         raise ValueError(f"transitions: expected shape (S, A, S), got {transitions.shape}")
     s, a, _ = transitions.shape
@@ -63,13 +63,18 @@ def _check_mdp(transitions, rewards, allowed, discount: float, terminal=None):
         if not bool(jnp.all(jnp.any(allowed, axis=1))):
             si = int(jnp.nonzero(~jnp.any(allowed, axis=1))[0][0])
             raise ValueError(f"allowed: state {si} has no allowed action")
-        if not bool(jnp.all(jnp.isfinite(jnp.where(allowed, rewards, 0)))):
+        if not isinstance(rewards, jax.core.Tracer) and not bool(
+            jnp.all(jnp.isfinite(jnp.where(allowed, rewards, 0)))
+        ):
             raise ValueError("rewards: expected finite rewards for the allowed actions")
     # Discount 1 is allowed only with a terminal state: the sum of rewards up to the end of
     # the inspection then has a fixed point (e.g. rewards only on entering the terminal).
     has_terminal = terminal is not None and (
         isinstance(terminal, jax.core.Tracer) or bool(jnp.any(terminal))
     )
+    if isinstance(discount, jax.core.Tracer):  # under jit, grad or vmap: no value to check
+        return allowed
+    discount = float(discount)
     if discount == 1 and not has_terminal:
         raise ValueError(
             "discount: 1 needs a terminal state (`terminal` with at least one True entry); "
@@ -133,7 +138,7 @@ def _value_iteration(transitions, rewards, allowed, terminal, discount, tol, max
 def value_iteration(
     transitions: Float[ArrayLike, "s a s"],
     rewards: Float[ArrayLike, "s a"],
-    discount: float = 0.8,
+    discount: float | Float[ArrayLike, ""] = 0.8,
     *,
     allowed: Bool[ArrayLike, "s a"] | None = None,
     terminal: Bool[ArrayLike, " s"] | None = None,
@@ -166,7 +171,7 @@ def value_iteration(
     transitions = jnp.asarray(transitions)
     rewards = jnp.asarray(rewards, transitions.dtype)
     terminal = _check_terminal(terminal, transitions.shape[0])
-    allowed = _check_mdp(transitions, rewards, allowed, float(discount), terminal)
+    allowed = _check_mdp(transitions, rewards, allowed, discount, terminal)
     return _value_iteration(
         transitions,
         rewards,
@@ -227,7 +232,7 @@ def q_learning(
     key: PRNGKeyArray,
     transitions: Float[ArrayLike, "s a s"],
     rewards: Float[ArrayLike, "s a"],
-    discount: float = 0.8,
+    discount: float | Float[ArrayLike, ""] = 0.8,
     *,
     allowed: Bool[ArrayLike, "s a"] | None = None,
     terminal: Bool[ArrayLike, " s"] | None = None,
@@ -259,7 +264,7 @@ def q_learning(
     transitions = jnp.asarray(transitions)
     rewards = jnp.asarray(rewards, transitions.dtype)
     terminal = _check_terminal(terminal, transitions.shape[0])
-    allowed = _check_mdp(transitions, rewards, allowed, float(discount), terminal)
+    allowed = _check_mdp(transitions, rewards, allowed, discount, terminal)
     if not 0 < alpha <= 1:
         raise ValueError(f"alpha: expected 0 < alpha <= 1, got {alpha}")
     if not 0 <= decay <= 1:

@@ -73,6 +73,9 @@ def _projection_residuals(d: Float[Array, " 11"], args) -> Float[Array, "n 2"]:
 
 
 def _tangent_basis(p: Float[Array, " 12"]) -> Float[Array, "12 11"]:
+    # The basis only picks the chart (any plane transverse to the solution gives the same
+    # normalised P), so no derivative flows through it; JAX has no JVP for a full SVD.
+    p = jax.lax.stop_gradient(p)
     _, _, vt = jnp.linalg.svd(p[None, :], full_matrices=True)
     return vt[1:].T
 
