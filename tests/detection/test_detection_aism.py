@@ -393,9 +393,11 @@ def test_load_errors(trained, tmp_path):
     meta["version"] = 1
     old["meta"] = np.array(json.dumps(meta))
     np.savez(tmp_path / "v1.npz", **old)
-    with pytest.raises(ValueError, match="format version 1, this xrayjax reads version 2.*retrain"):
+    with pytest.raises(
+        ValueError, match="format version 1, this xrayjax reads versions 2, 3.*retrain"
+    ):
         load(tmp_path / "v1.npz")
-    # A current-version file missing the new arrays is refused too.
+    # A readable-version file missing the arrays of rotation-aware voting is refused too.
     meta["version"] = 2
     old["meta"] = np.array(json.dumps(meta))
     np.savez(tmp_path / "partial.npz", **old)
@@ -546,5 +548,5 @@ def test_select_modes_drops_unsupported_modes_before_the_merge():
 @pytest.mark.parametrize("bad", [0, -1, True])
 def test_min_support_errors(trained, bad):
     model, crop, box = trained
-    with pytest.raises(ValueError, match="config.min_support: expected an integer >= 1"):
+    with pytest.raises(ValueError, match="DetectConfig.min_support: expected an integer >= 1"):
         detect(model, crop, DetectConfig(min_support=bad))

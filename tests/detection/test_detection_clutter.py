@@ -108,7 +108,7 @@ def test_clutter_copies_let_the_object_over_clutter_match_the_codebook():
 @pytest.mark.parametrize("bad", [-1, True])
 def test_clutter_copies_errors(bad):
     crop, _ = textured_object(1)
-    with pytest.raises(ValueError, match="config.clutter_copies: expected an integer >= 0"):
+    with pytest.raises(ValueError, match="TrainConfig.clutter_copies: expected an integer >= 0"):
         train_aism(
             [crop], TrainConfig(object_size=None, clutter_copies=bad), negatives=[clutter(5)]
         )

@@ -39,7 +39,7 @@ def test_working_image_shrinks_then_enlarges_as_opencv():
 def test_working_image_rejects_a_factor_below_one(bad, model_at_100):
     with pytest.raises(ValueError, match="upscale: expected a finite factor >= 1"):
         working_image(np.zeros((10, 10), np.uint8), None, bad)
-    with pytest.raises(ValueError, match="config.upscale: expected a finite factor >= 1"):
+    with pytest.raises(ValueError, match="DetectConfig.upscale: expected a finite number >= 1"):
         detect(model_at_100[0], np.zeros((10, 10), np.uint8), DetectConfig(upscale=bad))
 
 

@@ -1,8 +1,18 @@
 """Single-view detection: SIFT features, k-means codebook, the AISM detector (training,
-Hough voting with vmap, mean-shift modes, boxes) and pose estimation (eq. 1)."""
+Hough voting with vmap, mean-shift modes, boxes), its operating point (looks joined at
+calibrated thresholds, stored with the model) and pose estimation (eq. 1)."""
 
-from ._detect import (
+from ._config import (
+    BoxRules as BoxRules,
     DetectConfig as DetectConfig,
+    OperatingPoint as OperatingPoint,
+    RotationVoting as RotationVoting,
+    Selection as Selection,
+    TrainConfig as TrainConfig,
+    Voting as Voting,
+    WorkingImage as WorkingImage,
+)
+from ._detect import (
     Detections as Detections,
     Joined as Joined,
     detect as detect,
@@ -20,13 +30,20 @@ from ._image import (
 )
 from ._kmeans import KMeansResult as KMeansResult, kmeans as kmeans
 from ._model import (
+    FORMAT_VERSION as FORMAT_VERSION,
     AISMModel as AISMModel,
-    TrainConfig as TrainConfig,
     load as load,
+    model_header as model_header,
     outline_polygon as outline_polygon,
     over_clutter as over_clutter,
     save as save,
     train_aism as train_aism,
+    with_operating_point as with_operating_point,
+)
+from ._operating_point import (
+    calibrate_looks as calibrate_looks,
+    detect_looks as detect_looks,
+    join_looks as join_looks,
 )
 from ._pose import (
     PoseEstimate as PoseEstimate,

@@ -1,6 +1,5 @@
 """AISM detection: match, vote, find modes, merge, box, threshold."""
 
-import dataclasses
 import functools
 from typing import Any, NamedTuple
 
@@ -11,76 +10,12 @@ from numpy.typing import ArrayLike
 
 from xrayjax.evaluation import box_overlaps
 
-from ._checks import check_count
+from ._config import DetectConfig
 from ._features import Features
 from ._image import to_gray8, working_image
 from ._kmeans import squared_distances
 from ._model import AISMModel, turned_extent
 from ._voting import Votes, cast_votes, dominant_box, keypoint_box, mean_shift, strongest_bins
-
-
-@dataclasses.dataclass(frozen=True)
-class DetectConfig:
-    """Settings of `detect`.
-
-    - `max_side`: images are shrunk so that their longer side is at most this many pixels
-      (the fixed working pixel scale; smaller images are used as they are). `None`: never.
-    - `upscale`: after that, the working image is enlarged by this factor (>= 1, bicubic;
-      1, the default: not at all). For small objects, whose few keypoints at the image's
-      own resolution rarely agree on one mode; the model should then be trained at the
-      matching object size (`TrainConfig.object_size` times this factor).
-    - `match_distance`: a keypoint matches every codebook entry within this Euclidean
-      descriptor distance (unit-norm descriptors), at most `max_matches` nearest ones.
-    - `scale_range`: votes for objects outside this range of relative scale
-      (object size / training object size, in working pixels) are dropped.
-    - `bandwidth`: spatial kernel radius as a fraction of the training object size
-      (scaled by the vote's relative scale); `scale_bandwidth`: kernel radius in log s.
-    - `rotation_voting`: rotation-aware votes (`cast_votes` with the keypoints'
-      orientations: the centre offset turns with the keypoint, each vote carries the
-      object's in-plane rotation phi and the box of the training outline turned by phi),
-      and mean-shift in (x, y, log s, phi) with `angle_bandwidth` (radians) the kernel
-      radius in phi; `False`: scale-only votes (boxes as stored for upright training
-      views) and mean-shift in (x, y, log s). `mode_angle_boxes` (rotation-aware voting
-      only): a mode's box is the mean of its votes' boxes with each vote's outline turned
-      by the mode's phi rather than its own (votes spread in phi would widen the box).
-    - `n_seeds`, `iterations`: mean-shift starts (strongest bins) and steps.
-    - `aspect_bandwidth`: when set, a mode's box is the mean of its votes' boxes of the
-      dominant aspect, within this many log units (`dominant_box`); `None` (default): of
-      all its votes (on the development composites the two did about equally well).
-    - `keypoint_box_weight`: in [0, 1]; when > 0, after merging, each kept mode's box is
-      moved this far towards the extent of its supporting test keypoints that lie inside
-      it, each grown by its scale (`keypoint_box`; unchanged with fewer than 3 inside).
-      The merge itself uses the boxes before this step. 0 (default): off.
-    - `merge_iou`: a candidate whose box overlaps a stronger one by more than this IoU, or
-      lies mostly (> 0.7 of its area) inside it, is merged into it. The default is low
-      because the weaker modes next to an object are mostly votes of its parts cast at a
-      wrong scale or place: kept, they are false alarms that overlap the object a little.
-    - `threshold`: smallest score kept (score = summed vote weight of the mode).
-    - `min_support`: fewest distinct test keypoints among a kept mode's supporting votes
-      (1, the default: any mode; a mode of one or two keypoints is one or two parts that
-      happen to agree, a frequent false alarm in clutter). Applied before the merge, so
-      that such a mode does not absorb a weaker, well-supported one that it overlaps.
-    - `max_detections`: most detections returned.
-    """
-
-    max_side: int | None = 800
-    upscale: float = 1.0
-    match_distance: float = 0.45
-    max_matches: int = 4
-    scale_range: tuple[float, float] = (0.4, 2.5)
-    bandwidth: float = 0.12
-    scale_bandwidth: float = 0.35
-    rotation_voting: bool = False
-    angle_bandwidth: float = 0.35
-    mode_angle_boxes: bool = True
-    n_seeds: int = 48
-    iterations: int = 10
-    aspect_bandwidth: float | None = None
-    keypoint_box_weight: float = 0.0
-    merge_iou: float = 0.05
-    threshold: float = 1.0
-    min_support: int = 1
-    max_detections: int = 10
 
 
 class Detections(NamedTuple):
@@ -323,12 +258,6 @@ def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) 
     `Detections` (boxes, scores, scales, support, votes, features), strongest first;
     K = 0 when nothing passes (also for an image without keypoints).
     """
-    check_count(config.min_support, "config.min_support", 1)
-    if not 0.0 <= config.keypoint_box_weight <= 1.0:
-        raise ValueError(
-            f"config.keypoint_box_weight: expected a value in [0, 1], got "
-            f"{config.keypoint_box_weight}"
-        )
     gray = to_gray8(image)
     small, factor = working_image(gray, config.max_side, config.upscale, "config.upscale")
     feats = model.sift(small)

@@ -14,91 +14,18 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from ._checks import check_count
-from ._features import Features, sift
-from ._image import optical_density8, shrink_to, to_gray8
+from ._config import OperatingPoint, TrainConfig
+from ._features import Features
+from ._image import shrink_to, to_gray8
 from ._kmeans import kmeans, nearest_centres
 from ._segment import flat_background, object_transmission, segment_object
 
 FORMAT_NAME = "xrayjax-aism"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
+# Versions `load` reads: 2 has the same arrays as 3 and no operating point.
+READ_VERSIONS = (2, 3)
 # Most vertices of a stored object outline (convex hull, simplified when longer).
 MAX_OUTLINE = 48
-
-
-@dataclasses.dataclass(frozen=True)
-class TrainConfig:
-    """Settings of `train_aism` (stored with the model; the SIFT settings are reused by `detect`).
-
-    - `root`: RootSIFT descriptors (else L2-normalised SIFT).
-    - `contrast_threshold`, `edge_threshold`, `sigma`: OpenCV SIFT settings.
-    - `optical_density`: SIFT on the image's optical density (`optical_density8`) rather
-      than its gray levels, here and in `detect`: an object over clutter keeps its edges'
-      contrast (attenuations add).
-    - `min_keypoint_scale`: keypoints smaller than this (pixels, OpenCV size) are ignored
-      here and in `detect`.
-    - `object_size`: each crop is resized so that its object's longer box side is this
-      many pixels (the model's pixel scale); `None` keeps the crops' own pixels.
-    - `rotations`: in-plane rotations (degrees) of every crop used as further training
-      views; `flip`: also use the mirror image of each (a bag seen from the other side).
-    - `codebook_size`: visual words (k of k-means); `kmeans_sample`: most descriptors
-      clustered (a random subset; all are then assigned); `kmeans_iterations`.
-    - `max_occurrences`: most occurrences kept per codebook entry (a random subset).
-    - `negative_strength`: lambda of the negative down-weighting (see `train_aism`);
-      `negative_max_side`: negative images are shrunk to this longer side first.
-    - `clutter_copies`: with negatives, every training view of a crop on a flat
-      background is also seen this many times over a random patch of a negative's
-      background (X-ray superposition: the view's transmission times the patch's gray
-      levels); their keypoints near the object join the training keypoints. 0: off.
-    - `seed`: seed of the k-means key and of the subsets.
-    """
-
-    root: bool = True
-    contrast_threshold: float = 0.04
-    edge_threshold: float = 10.0
-    sigma: float = 1.6
-    optical_density: bool = False
-    min_keypoint_scale: float = 3.0
-    object_size: float | None = 200.0
-    rotations: tuple[float, ...] = (0.0,)
-    flip: bool = False
-    codebook_size: int = 2000
-    kmeans_sample: int = 30000
-    kmeans_iterations: int = 30
-    max_occurrences: int = 32
-    negative_strength: float = 1.0
-    negative_max_side: int | None = 800
-    clutter_copies: int = 0
-    seed: int = 0
-
-    def sift(self, image: Any, mask: Any = None) -> Features:
-        """SIFT features of `image` with these settings (RootSIFT, thresholds, sigma, optical
-        density); no keypoint is dropped here.
-        """
-        return sift(
-            optical_density8(image) if self.optical_density else image,
-            mask,
-            root=self.root,
-            contrast_threshold=self.contrast_threshold,
-            edge_threshold=self.edge_threshold,
-            sigma=self.sigma,
-        )
-
-    def to_json(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
-        d["rotations"] = list(self.rotations)
-        return d
-
-    @classmethod
-    def from_json(cls, d: dict[str, Any]) -> "TrainConfig":
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(d) - names
-        if unknown:
-            raise ValueError(f"model config has unknown fields {sorted(unknown)}")
-        d = dict(d)
-        if "rotations" in d:
-            d["rotations"] = tuple(float(r) for r in d["rotations"])
-        return cls(**d)
 
 
 class AISMModel(eqx.Module):
@@ -123,6 +50,9 @@ class AISMModel(eqx.Module):
     - `occurrence_counts`: `(K,)` valid occurrences of each word (the first ones).
     - `object_size`: median longer box side of the training objects (model pixels).
     - `config`: the `TrainConfig` used (static).
+    - `operating_point`: how the model is run (`OperatingPoint`: its looks, their join and
+      calibrated thresholds; static), `None` for a model without one (`train_aism`'s; see
+      `with_operating_point`).
     """
 
     codebook: Float[Array, "k 128"]
@@ -137,6 +67,7 @@ class AISMModel(eqx.Module):
     object_size: float = eqx.field(static=True)
     n_views: int = eqx.field(static=True)
     config: TrainConfig = eqx.field(static=True)
+    operating_point: OperatingPoint | None = eqx.field(static=True, default=None)
 
     def sift(self, image: Any, mask: Any = None) -> Features:
         """SIFT features of `image` with this model's settings (small keypoints dropped)."""
@@ -405,7 +336,6 @@ def train_aism(
     """
     if len(crops) == 0:
         raise ValueError("crops: expected at least one training crop")
-    check_count(config.clutter_copies, "config.clutter_copies", 0)
     if config.clutter_copies > 0 and not negatives:
         raise ValueError(
             "config.clutter_copies: the copies are drawn over the negatives' background, "
@@ -525,49 +455,88 @@ _ARRAYS = (
 )
 
 
+def with_operating_point(model: AISMModel, point: OperatingPoint | None) -> AISMModel:
+    """`model` with the operating point `point` (`None`: without one); the arrays are
+    shared."""
+    if point is not None and not isinstance(point, OperatingPoint):
+        raise ValueError(f"point: expected an OperatingPoint or None, got {type(point).__name__}")
+    return dataclasses.replace(model, operating_point=point)
+
+
 def save(path: str | os.PathLike, model: AISMModel) -> None:
     """Write `model` to an `.npz` file: its arrays plus a JSON header (format name and
-    version, `TrainConfig`, object size)."""
+    version, `TrainConfig`, object size, the operating point or null)."""
+    point = model.operating_point
     meta = {
         "format": FORMAT_NAME,
         "version": FORMAT_VERSION,
         "config": model.config.to_json(),
         "object_size": model.object_size,
         "n_views": model.n_views,
+        "operating_point": None if point is None else point.to_json(),
     }
     arrays = {name: np.asarray(getattr(model, name)) for name in _ARRAYS}
     with open(path, "wb") as fh:
         np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
 
 
-def load(path: str | os.PathLike) -> AISMModel:
-    """Read a model written by `save`; a clear error for a missing file, a file that is
-    not an xrayjax AISM model, or one of another format version."""
-    path = pathlib.Path(path)
+def _open(path: pathlib.Path):
     if not path.is_file():
         raise FileNotFoundError(f"model file {str(path)!r} does not exist")
     try:
-        data = np.load(path, allow_pickle=False)
+        return np.load(path, allow_pickle=False)
     except Exception as err:  # noqa: BLE001
         raise ValueError(f"{str(path)!r} is not an .npz model file ({err})") from err
-    with data:
-        if "meta" not in data.files:
-            raise ValueError(f"{str(path)!r} is not an xrayjax AISM model (no 'meta' header)")
-        meta = json.loads(str(data["meta"]))
-        if meta.get("format") != FORMAT_NAME:
+
+
+def _header(path: pathlib.Path, data) -> dict[str, Any]:
+    if "meta" not in data.files:
+        raise ValueError(f"{str(path)!r} is not an xrayjax AISM model (no 'meta' header)")
+    meta = json.loads(str(data["meta"]))
+    if meta.get("format") != FORMAT_NAME:
+        raise ValueError(
+            f"{str(path)!r} is not an xrayjax AISM model (format {meta.get('format')!r})"
+        )
+    return meta
+
+
+def model_header(path: str | os.PathLike) -> dict[str, Any]:
+    """The JSON header of a model file (`format`, `version`, `config`, ...; from version 3
+    also `operating_point`), without reading its arrays; a clear error for a missing file
+    or one that is not an xrayjax AISM model."""
+    path = pathlib.Path(path)
+    with _open(path) as data:
+        return _header(path, data)
+
+
+def load(path: str | os.PathLike) -> AISMModel:
+    """Read a model written by `save`; a clear error for a missing file, a file that is
+    not an xrayjax AISM model, or one of a format version this xrayjax does not read.
+
+    Version 3 (this one) stores the operating point; a version-2 file (the same arrays,
+    no operating point) loads with `operating_point=None`.
+    """
+    path = pathlib.Path(path)
+    with _open(path) as data:
+        meta = _header(path, data)
+        version = meta.get("version")
+        if version not in READ_VERSIONS:
             raise ValueError(
-                f"{str(path)!r} is not an xrayjax AISM model (format {meta.get('format')!r})"
-            )
-        if meta.get("version") != FORMAT_VERSION:
-            raise ValueError(
-                f"{str(path)!r} has model format version {meta.get('version')}, this xrayjax reads "
-                f"version {FORMAT_VERSION} (version 2 added the occurrences' orientations and "
-                "the objects' outlines for rotation-aware voting): retrain the model"
+                f"{str(path)!r} has model format version {version}, this xrayjax reads "
+                f"versions {', '.join(map(str, READ_VERSIONS))} (version 2 added the "
+                "occurrences' orientations and the objects' outlines for rotation-aware "
+                "voting, version 3 the operating point): retrain the model with "
+                "`xrayjax train`"
             )
         missing = [n for n in _ARRAYS if n not in data.files]
         if missing:
             raise ValueError(f"{str(path)!r} lacks the arrays {missing}")
         arrays = {n: data[n] for n in _ARRAYS}
+    point = meta.get("operating_point") if version >= 3 else None
+    try:
+        point = None if point is None else OperatingPoint.from_json(point)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{str(path)!r}: its operating point is not readable ({err})") from err
     dtype = jnp.result_type(float)
     k = arrays["codebook"].shape[0]
     if (
@@ -599,4 +568,5 @@ def load(path: str | os.PathLike) -> AISMModel:
         object_size=float(meta["object_size"]),
         n_views=int(meta["n_views"]),
         config=TrainConfig.from_json(meta["config"]),
+        operating_point=point,
     )
