@@ -1,5 +1,10 @@
 """Assemblies of the packages for one experiment, configured by recipes."""
 
+from ._detector_recipe import (
+    DetectorRecipe as DetectorRecipe,
+    config_from_table as config_from_table,
+    detector_recipe as detector_recipe,
+)
 from ._paper_references import (
     PAPER_ALPHAS_DEG as PAPER_ALPHAS_DEG,
     PAPER_BETAS_DEG as PAPER_BETAS_DEG,
