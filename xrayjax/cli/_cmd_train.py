@@ -1,19 +1,38 @@
-"""`xrayjax train`: train an AISM detector from crops (and GDXray ground-truth boxes)."""
+"""`xrayjax train`: train an AISM detector from crops (and GDXray ground-truth boxes), and
+calibrate its operating point on negative images."""
 
 import argparse
 
-from ._args import float_at_least, int_at_least
+from ._args import add_detect_arguments, detect_overrides, float_at_least, int_at_least
 
 NAME = "train"
 HELP = "train an AISM detector from folders of training crops (and GDXray series' ground truth)"
 
+# The command's own training defaults where no recipe is given (TrainConfig's elsewhere).
+_DEFAULTS = {"rotations": (0.0, 90.0, 180.0, 270.0), "flip": True, "codebook_size": 2000}
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = (
+        f"{HELP}. With --recipe NAME|PATH the recipe's training settings are used, and with "
+        "--negatives its looks are calibrated there (each look's threshold at the recipe's "
+        "false alarms per image) and stored with the model, so that `xrayjax detect IMAGE "
+        "--model OUT` reproduces the recipe's detections. Flags override the recipe."
+    )
     parser.add_argument(
         "crops", nargs="+", metavar="CROPS_DIR", help="folders of crops, one object each"
     )
     parser.add_argument(
-        "--object", required=True, help="name of the target (e.g. handgun, razor_blade)"
+        "--recipe",
+        default=None,
+        metavar="NAME|PATH",
+        help="a detector recipe (e.g. gdxray-handgun, a file of recipes/): its training "
+        "settings, looks and calibration",
+    )
+    parser.add_argument(
+        "--object",
+        default=None,
+        help="name of the target (e.g. handgun, razor_blade); default the recipe's kind",
     )
     parser.add_argument(
         "--scenes",
@@ -23,25 +42,83 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="GDXray series folders with ground_truth.txt: their boxes are cut out as further crops, "
         "and the rest of those images serves as negative (background) examples",
     )
-    parser.add_argument("--out", required=True, help="output model file (.npz)")
-    parser.add_argument("--rotations", type=float, nargs="*", default=[0.0, 90.0, 180.0, 270.0])
-    parser.add_argument("--flip", action=argparse.BooleanOptionalAction, default=True)
-    parser.add_argument("--sift", action="store_true", help="plain SIFT instead of RootSIFT")
     parser.add_argument(
+        "--scene-crops",
+        nargs="*",
+        default=[],
+        metavar="SERIES_DIR",
+        help="GDXray series folders whose ground-truth boxes are cut out as further crops only "
+        "(their backgrounds are not negatives); crops are taken in the order CROPS_DIR, "
+        "--scene-crops, --scenes",
+    )
+    parser.add_argument(
+        "--scene-background",
+        nargs="*",
+        default=[],
+        metavar="SERIES_DIR",
+        help="GDXray series folders whose images, without their ground-truth boxes, are "
+        "negative (background) examples only",
+    )
+    parser.add_argument(
+        "--negatives",
+        nargs="*",
+        default=[],
+        metavar="NEG_DIR_OR_IMAGE",
+        help="images (or folders of images) without any other target, on which each look's "
+        "score threshold is calibrated (an image in a folder with ground_truth.txt has its "
+        "boxes ignored with --ignore-ground-truth)",
+    )
+    parser.add_argument(
+        "--false-alarms-per-image",
+        type=float_at_least(0.0),
+        default=None,
+        metavar="RATE",
+        help="mean false alarms per negative image each look's threshold is calibrated at "
+        "(default the recipe's; needed with --negatives and no recipe)",
+    )
+    parser.add_argument(
+        "--ignore-ground-truth",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="the negatives' ground-truth boxes are the target (not false alarms); default "
+        "the recipe's, else no",
+    )
+    parser.add_argument("--out", required=True, help="output model file (.npz)")
+    train = parser.add_argument_group(
+        "training settings", "TrainConfig fields; each given flag overrides the recipe's"
+    )
+    train.add_argument(
+        "--rotations",
+        type=float,
+        nargs="*",
+        default=None,
+        help="in-plane rotations of every crop (degrees; default 0 90 180 270)",
+    )
+    train.add_argument(
+        "--flip",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="also train on mirror images (default yes)",
+    )
+    train.add_argument(
+        "--sift", action="store_true", default=None, help="plain SIFT instead of RootSIFT"
+    )
+    train.add_argument(
         "--optical-density",
-        action="store_true",
+        action=argparse.BooleanOptionalAction,
+        default=None,
         help="SIFT on the optical density -ln(I) instead of the gray levels (objects over "
         "clutter keep their edges; stored in the model, used by detect)",
     )
-    parser.add_argument(
+    train.add_argument(
         "--clutter-copies",
         type=int_at_least(0),
-        default=0,
+        default=None,
         metavar="N",
         help="also train on N copies of every view of a flat-background crop superposed on "
-        "the --scenes' background (transmissions multiply); default 0",
+        "the scenes' background (transmissions multiply); default 0",
     )
-    parser.add_argument(
+    train.add_argument(
         "--object-size",
         type=float_at_least(0.0, strict=True),
         default=None,
@@ -49,7 +126,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="each crop is resized so that its object's longer side is this many pixels "
         "(the model's pixel scale; default that of TrainConfig, 200)",
     )
-    parser.add_argument(
+    train.add_argument(
         "--contrast-threshold",
         type=float_at_least(0.0, strict=True),
         default=None,
@@ -57,98 +134,227 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="SIFT contrast threshold (higher: fewer, stronger keypoints; stored in the "
         "model, used by detect; default that of TrainConfig, OpenCV's 0.04)",
     )
-    parser.add_argument("--codebook-size", type=int, default=2000)
+    train.add_argument(
+        "--codebook-size", type=int_at_least(1), default=None, help="visual words (default 2000)"
+    )
     parser.add_argument("--every", type=int, default=1, help="use every n-th crop of each folder")
+    add_detect_arguments(
+        parser,
+        "sets that field of every look stored with the model (without a recipe: of its one look)",
+    )
 
 
-def _images_in(folder):
+def _images_in(folder, what="CROPS_DIR"):
     import pathlib
 
     from xrayjax.data import IMAGE_SUFFIXES
 
     path = pathlib.Path(folder)
     if not path.is_dir():
-        raise FileNotFoundError(f"CROPS_DIR {str(path)!r} is not a folder")
+        raise FileNotFoundError(f"{what} {str(path)!r} is not a folder")
     files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
     if not files:
         raise FileNotFoundError(
-            f"CROPS_DIR {str(path)!r} holds no image ({', '.join(IMAGE_SUFFIXES)})"
+            f"{what} {str(path)!r} holds no image ({', '.join(IMAGE_SUFFIXES)})"
         )
     return files
 
 
-def run(args: argparse.Namespace) -> int:
-    import json
+def _image_number(path):
+    """The `nnnn` of a GDXray file name `<series>_<nnnn>.<suffix>`, else None."""
+    try:
+        return int(path.stem.rsplit("_", 1)[-1])
+    except ValueError:
+        return None
+
+
+def _scene_images(folder, option):
+    """`(image, boxes)` of every image of a GDXray series folder that its ground_truth.txt
+    lists."""
     import pathlib
+
+    from xrayjax.data import IMAGE_SUFFIXES, read_ground_truth, read_image
+
+    folder = pathlib.Path(folder)
+    gt_file = folder / "ground_truth.txt"
+    if not gt_file.is_file():
+        raise FileNotFoundError(f"{option} {str(folder)!r} has no ground_truth.txt")
+    boxes = read_ground_truth(gt_file)
+    out = []
+    for f in sorted(folder.iterdir()):
+        if f.suffix.lower() in IMAGE_SUFFIXES and _image_number(f) in boxes:
+            out.append((read_image(f), boxes[_image_number(f)]))
+    return out
+
+
+def _cut(image, boxes):
+    """The crops of `boxes` and the background mask of `image` without them."""
+    import numpy as np
+
+    crops, background = [], np.ones(image.shape, bool)
+    for x1, y1, x2, y2 in np.round(boxes).astype(int):
+        x1, y1 = max(x1, 0), max(y1, 0)
+        crops.append(image[y1 : y2 + 1, x1 : x2 + 1])
+        background[y1 : y2 + 1, x1 : x2 + 1] = False
+    return crops, background
+
+
+def _negatives(paths, ignore_ground_truth):
+    """The calibration negatives: images, and per image the boxes to ignore (its
+    ground-truth boxes with `ignore_ground_truth`, from its folder's ground_truth.txt)."""
+    import pathlib
+
+    import numpy as np
+
+    from xrayjax.data import read_ground_truth, read_image
+
+    images, ignore = [], []
+    for p in paths:
+        p = pathlib.Path(p)
+        if p.is_dir():
+            files = _images_in(p, "--negatives")
+        elif p.is_file():
+            files = [p]
+        else:
+            raise FileNotFoundError(f"--negatives {str(p)!r} does not exist")
+        for f in files:
+            images.append(read_image(f))
+            boxes = np.zeros((0, 4))
+            gt_file = f.parent / "ground_truth.txt"
+            if ignore_ground_truth and gt_file.is_file():
+                boxes = read_ground_truth(gt_file).get(_image_number(f), boxes)
+            ignore.append(boxes)
+    return images, ignore
+
+
+def run(args: argparse.Namespace) -> int:
+    import dataclasses
+    import json
 
     import numpy as np
     from tqdm import tqdm
 
-    from xrayjax.data import IMAGE_SUFFIXES, read_ground_truth, read_image
-    from xrayjax.detection import TrainConfig, save, train_aism
+    from xrayjax.data import read_image
+    from xrayjax.detection import (
+        DetectConfig,
+        OperatingPoint,
+        TrainConfig,
+        calibrate_looks,
+        save,
+        train_aism,
+        with_operating_point,
+    )
+    from xrayjax.pipelines import detector_recipe
 
+    recipe = detector_recipe(args.recipe) if args.recipe is not None else None
+    target = args.object if args.object is not None else (recipe.kind if recipe else None)
+    if target is None:
+        raise ValueError("--object: name the target (or give a --recipe, whose kind it is)")
+    if recipe is not None and target != recipe.kind:
+        raise ValueError(
+            f"--object {target!r}: the recipe {recipe.name} is for {recipe.kind!r}; leave "
+            "--object out or give a recipe for this target"
+        )
+    detect_given = detect_overrides(args)
+    if args.negatives and "threshold" in detect_given:
+        raise ValueError(
+            "--threshold: the thresholds are calibrated on --negatives; give one or the other"
+        )
+    if recipe is not None and not args.negatives:
+        raise ValueError(
+            f"--negatives: the recipe {recipe.name} calibrates each look's threshold on "
+            f"negative images ({recipe.data['calibration'].get('negatives', 'images without the target')}); "
+            "give them with --negatives"
+        )
+    rate = args.false_alarms_per_image
+    if rate is None and recipe is not None:
+        rate = recipe.false_alarms_per_image
+    if args.negatives and rate is None:
+        raise ValueError(
+            "--false-alarms-per-image: needed with --negatives when no recipe gives it"
+        )
+    ignore_gt = args.ignore_ground_truth
+    if ignore_gt is None:
+        ignore_gt = recipe.ignore_ground_truth if recipe is not None else False
+
+    # The calibration negatives first: a bad path fails before the training.
+    images, ignore = _negatives(args.negatives, ignore_gt) if args.negatives else ([], [])
     crops, negatives = [], []
     for folder in args.crops:
         files = _images_in(folder)[:: max(1, args.every)]
         crops.extend(read_image(f) for f in files)
-    for folder in args.scenes:
-        folder = pathlib.Path(folder)
-        gt_file = folder / "ground_truth.txt"
-        if not gt_file.is_file():
-            raise FileNotFoundError(f"--scenes {str(folder)!r} has no ground_truth.txt")
-        boxes = read_ground_truth(gt_file)
-        for f in sorted(folder.iterdir()):
-            if f.suffix.lower() not in IMAGE_SUFFIXES:
-                continue
-            try:
-                k = int(f.stem.rsplit("_", 1)[-1])
-            except ValueError:
-                continue
-            if k not in boxes:
-                continue
-            image = read_image(f)
-            background = np.ones(image.shape, bool)
-            for x1, y1, x2, y2 in np.round(boxes[k]).astype(int):
-                x1, y1 = max(x1, 0), max(y1, 0)
-                crops.append(image[y1 : y2 + 1, x1 : x2 + 1])
-                background[y1 : y2 + 1, x1 : x2 + 1] = False
-            negatives.append((image, background))
+    for option, folders, cut, background in (
+        ("--scene-crops", args.scene_crops, True, False),
+        ("--scenes", args.scenes, True, True),
+        ("--scene-background", args.scene_background, False, True),
+    ):
+        for folder in folders:
+            for image, boxes in _scene_images(folder, option):
+                pieces, mask = _cut(image, boxes)
+                if cut:
+                    crops.extend(pieces)
+                if background:
+                    negatives.append((image, mask))
     if not crops:
         raise ValueError("no training crop found")
-    if args.clutter_copies > 0 and not negatives:
+    clutter = args.clutter_copies
+    if clutter is None and recipe is not None:
+        clutter = recipe.train.clutter_copies
+    if clutter and not negatives:
         raise ValueError(
             "--clutter-copies: the copies are drawn over the background of the --scenes "
             "images, but no --scenes were given"
         )
-    # Options without a command-line default keep TrainConfig's.
-    given = {"object_size": args.object_size, "contrast_threshold": args.contrast_threshold}
-    config = TrainConfig(
-        root=not args.sift,
-        optical_density=args.optical_density,
-        rotations=tuple(args.rotations) or (0.0,),
-        flip=args.flip,
-        codebook_size=args.codebook_size,
-        clutter_copies=args.clutter_copies,
-        **{k: v for k, v in given.items() if v is not None},
-    )
-    bar = tqdm(total=len(crops), desc=f"training {args.object}", unit="crop")
+    # Flags left out keep the recipe's settings, else the command's defaults, else TrainConfig's.
+    flags = {
+        "root": None if args.sift is None else not args.sift,
+        "optical_density": args.optical_density,
+        "rotations": None if args.rotations is None else tuple(args.rotations) or (0.0,),
+        "flip": args.flip,
+        "codebook_size": args.codebook_size,
+        "clutter_copies": args.clutter_copies,
+        "object_size": args.object_size,
+        "contrast_threshold": args.contrast_threshold,
+    }
+    flags = {k: v for k, v in flags.items() if v is not None}
+    base = recipe.train if recipe is not None else TrainConfig(**_DEFAULTS)
+    config = dataclasses.replace(base, **flags)
+    bar = tqdm(total=len(crops), desc=f"training {target}", unit="crop")
 
     def progress(done, total):
         bar.update(done - bar.n)
 
     model = train_aism(crops, config, negatives=negatives or None, progress=progress)
     bar.close()
+
+    point = None
+    if recipe is not None:
+        point = recipe.operating_point
+    elif args.negatives or detect_given:
+        point = OperatingPoint((DetectConfig(),))
+    if point is not None and detect_given:
+        looks = tuple(dataclasses.replace(look, **detect_given) for look in point.looks)
+        point = dataclasses.replace(point, looks=looks)
+    if point is not None and args.negatives:
+        max_overlap = recipe.max_overlap if recipe is not None else 0.1
+        point = calibrate_looks(model, images, point, rate, ignore, max_overlap)
+    model = with_operating_point(model, point)
     save(args.out, model)
-    print(
-        json.dumps(
-            {
-                "object": args.object,
-                "model": str(args.out),
-                "crops": len(crops),
-                "negatives": len(negatives),
-                "codebook": int(model.codebook.shape[0]),
-                "occurrences": int(np.asarray(model.occurrence_counts).sum()),
-            }
-        )
-    )
+    summary = {
+        "object": target,
+        "model": str(args.out),
+        "crops": len(crops),
+        "negatives": len(negatives),
+        "codebook": int(model.codebook.shape[0]),
+        "occurrences": int(np.asarray(model.occurrence_counts).sum()),
+    }
+    if point is not None:
+        summary["operating_point"] = {
+            "recipe": point.recipe,
+            "looks": len(point.looks),
+            "fuse": point.fuse,
+            "thresholds": [round(t, 6) for t in point.thresholds],
+            "false_alarms_per_image": point.false_alarms_per_image,
+        }
+    print(json.dumps(summary))
     return 0
