@@ -21,7 +21,7 @@ import jax
 import numpy as np
 
 import xrayjax
-from xrayjax import active, geometry as xg, sim
+from xrayjax import active, geometry as xg, pipelines, sim
 from xrayjax.evaluation import iou
 
 RESULTS = pathlib.Path(__file__).resolve().parent / "results"
@@ -62,7 +62,7 @@ def score(result, truth_of_view) -> tuple[int, int, int]:
     return tp, boxes.shape[0] - tp, 1 - tp
 
 
-def pair_distances(views: active.BagViews, angles, threshold):
+def pair_distances(views: pipelines.BagViews, angles, threshold):
     """d0 between the strongest-kept detections of all pairs of the given views, labelled
     by whether both overlap the threat; d1 for all triples likewise."""
     dets = []
@@ -100,7 +100,7 @@ def pair_distances(views: active.BagViews, angles, threshold):
 
 def run_kind(kind, args, report):
     t0 = time.time()
-    system = active.twin_system(kind, quick=args.small, verbose=True)
+    system = pipelines.twin_system(kind, quick=args.small, verbose=True)
     report["q"][kind] = {
         "table": system.diagram.table(system.q),
         "policy": system.diagram.policy(system.q),
@@ -118,12 +118,12 @@ def run_kind(kind, args, report):
     bags += [(seeds[None] + 1 + i, None) for i in range(n_free)]
     for seed, threat in bags:
         bag = sim.make_bag(jax.random.key(seed), threat=threat, textures="procedural")
-        views = active.BagViews(system, bag, seed)
+        views = pipelines.BagViews(system, bag, seed)
         start = float(np.random.default_rng(seed).choice(np.arange(0.0, 360.0, 10.0)))
         for name, strategy, validate in STRATEGIES:
             config = dataclasses.replace(CONFIG, strategy=strategy, validate=validate)
             rng = np.random.default_rng(seed + 17)
-            result, _, truths = active.inspect_bag(system, views, start, config, rng)
+            result, _, truths = pipelines.inspect_bag(system, views, start, config, rng)
             truth_of = None if threat is None else (lambda v, truths=truths: truths[v])
             tp, fp, fn = score(result, truth_of)
             totals[name] += (tp, fp, fn)

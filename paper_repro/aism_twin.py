@@ -18,10 +18,10 @@ For each threat (handgun, razor blade):
 - Score threshold: the one of highest F1 (mean over a_o > 0.3, 0.4, 0.5) on development
   bags (`N_DEV_BAGS`, their good- and bad-pose views, seeds below the test seeds) together
   with further views of threat-free bags (not used as negatives), where every detection is
-  a false alarm. The detector's recipe (`RECIPE`, from `xrayjax.active.twin_recipe`,
-  shared with the twin system: training settings, clutter training bags, detection
-  settings, support floor) and the single-view `KEYPOINT_BOX` were chosen on the same
-  development bags.
+  a false alarm. The detector's recipe (`RECIPE`, from `xrayjax.pipelines.twin_recipe`:
+  recipes/twin-<threat>.toml, shared with the twin system: training settings, clutter
+  training bags, detection settings, support floor) and the single-view `KEYPOINT_BOX`
+  were chosen on the same development bags.
 - Test: twin bags (`make_bag`, seeds disjoint from those above) with the threat at a random
   3D pose. The stage angle is scanned (`STAGE_SCAN`) and a view where the threat's
   visibility (projected area relative to face-on, `xrayjax.sim.visibility`) is highest is
@@ -56,7 +56,6 @@ import numpy as np
 
 import xrayjax
 from xrayjax import sim
-from xrayjax.active import clutter_crops, good_views, twin_recipe, twin_reference_poses
 from xrayjax.data import GDXray
 from xrayjax.detection import (
     DetectConfig,
@@ -66,6 +65,7 @@ from xrayjax.detection import (
     train_aism,
 )
 from xrayjax.evaluation import evaluate, format_table, iou_matrix
+from xrayjax.pipelines import clutter_crops, good_views, twin_recipe, twin_reference_poses
 
 THETAS = (0.3, 0.4, 0.5)
 RESULTS = pathlib.Path(__file__).resolve().parent / "results"
@@ -75,10 +75,11 @@ VIEWS_PER_CLASS = 2
 MIN_SEPARATION_DEG = 60.0
 
 
-# The twin detector's recipe per threat (`xrayjax.active.twin_recipe`: training renders and
-# settings, clutter training bags, negatives, detection settings and support floor, reference
-# poses), shared with the twin system of active_twin.py and `xrayjax demo`; chosen on this
-# script's development bags (the figures are in its docstring).
+# The twin detector's recipe per threat (`xrayjax.pipelines.twin_recipe`, from
+# recipes/twin-<threat>.toml: training renders and settings, clutter training bags, negatives,
+# detection settings and support floor, reference poses), shared with the twin system of
+# active_twin.py and `xrayjax demo`; chosen on this script's development bags (the figures are
+# in the recipe files' [development] tables).
 RECIPE = {kind: twin_recipe(kind) for kind in sim.THREATS}
 # Boxes moved towards the extent of their supporting keypoints (`keypoint_box_weight`): the
 # mean of the votes' boxes mixes the rotated training views and is too square. Mean IoU of

@@ -122,13 +122,13 @@ class Sequences:
         reference poses rendered for it (no distance cut: the replay applies it)."""
         if self.model is not None:
             return
-        recipe = active.twin_recipe(self.kind, quick=self.args.small)
+        recipe = pipelines.twin_recipe(self.kind, quick=self.args.small)
         path = self.cache / f"model_{self.kind}_{cache_key(self.kind, 0, None, self.args)}.npz"
         t0 = time.time()
         if path.is_file() and not self.args.fresh:
             self.model = load_model(path)
         else:
-            self.model = active.twin_detector(self.kind, quick=self.args.small, verbose=True)
+            self.model = pipelines.twin_detector(self.kind, quick=self.args.small, verbose=True)
             save_model(path, self.model)
         self.detect_config = recipe.detect
         self.train_s = time.time() - t0

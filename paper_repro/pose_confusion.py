@@ -53,7 +53,7 @@ def view_rows(system, references, seed: int, kind: str) -> list[dict]:
     true state of the threat, the strongest detection's score, overlap with the threat's box,
     nearest reference (eq. 1, set distance) and its state."""
     bag = sim.make_bag(jax.random.key(seed), threat=kind, textures="procedural")
-    views = active.BagViews(system, bag, seed)
+    views = pipelines.BagViews(system, bag, seed)
     rows = []
     for gamma_deg in np.arange(0.0, 360.0, STEP_DEG):
         _, _, truth, d = views.get(gamma_deg)
@@ -125,7 +125,7 @@ def summary(rows: list[dict], cut: float) -> dict:
 
 def run_kind(kind: str, args, report: dict) -> None:
     t0 = time.time()
-    system = active.twin_system(kind, quick=args.small, verbose=True)
+    system = pipelines.twin_system(kind, quick=args.small, verbose=True)
     train_s = time.time() - t0
     t1 = time.time()
     poses = pipelines.paper_poses()
@@ -141,7 +141,7 @@ def run_kind(kind: str, args, report: dict) -> None:
         rows += view_rows(system, references, seed, kind)
         log(f"{kind}: bag {seed} done, {time.time() - t1:.0f} s")
     views_s = time.time() - t1
-    recipe_cut = active.twin_recipe(kind, quick=args.small).pose_max_distance
+    recipe_cut = pipelines.twin_recipe(kind, quick=args.small).pose_max_distance
     cuts = sorted(set(CUTS) | {recipe_cut})
     report["threats"][kind] = {
         "score_threshold": system.threshold,

@@ -6,6 +6,7 @@ jaxtyping's run-time shape checks are switched on for the whole package by
 
 import os
 import pathlib
+from collections.abc import Iterator
 
 import jax
 import pytest
@@ -20,6 +21,16 @@ def _gdxray_root() -> pathlib.Path | None:
     if root and pathlib.Path(root).is_dir():
         return pathlib.Path(root)
     return None
+
+
+@pytest.fixture(scope="session", autouse=True)
+def model_cache(tmp_path_factory) -> Iterator[pathlib.Path]:
+    """The trained-model cache of the twin system (`XRAYJAX_CACHE`): a temporary folder for
+    the whole session, so that no test writes into the user's cache."""
+    folder = tmp_path_factory.mktemp("model-cache")
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("XRAYJAX_CACHE", str(folder))
+        yield folder
 
 
 @pytest.fixture

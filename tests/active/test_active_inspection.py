@@ -1,11 +1,10 @@
 """The inspection loop on a synthetic world (twin-rig cameras, a plate whose pose state is
-known at every stage angle, a detector that also fires on clutter), and `xrayjax demo`."""
+known at every stage angle, a detector that also fires on clutter)."""
 
 import numpy as np
 import pytest
 
 from xrayjax import active, sim
-from xrayjax.cli import main
 from xrayjax.detection import pose_state
 
 RIG = sim.Rig()
@@ -119,27 +118,3 @@ def test_errors(diagram_and_q):
         active.inspect(view, detector, pose, diagram, q[:, :3], 0.0)
     with pytest.raises(ValueError, match="gamma0_deg"):
         active.inspect(view, detector, pose, diagram, q, float("nan"))
-
-
-def test_demo_command(tmp_path, capsys):
-    out = tmp_path / "demo.png"
-    code = main(["demo", "--quick", "--max-views", "3", "--start", "60", "--out", str(out)])
-    text = capsys.readouterr().out
-    assert code == 0 and out.is_file() and out.stat().st_size > 10_000
-    assert "| state | -60 deg" in text and "next best view:" in text
-    assert "view 1: gamma    60.0 deg" in text
-    assert ("THREAT" in text) or ("no threat found" in text)
-
-
-def test_good_views_against_brute_force():
-    rng = np.random.default_rng(0)
-    scan = np.arange(0.0, 360.0, 10.0)
-    for _ in range(20):
-        vis = rng.random(36)
-        a, b = active.good_views(vis, scan)
-        gap = abs((scan[a] - scan[b] + 180) % 360 - 180)
-        # The best view, then the best of those at least 60 degrees from it.
-        assert a == int(np.argmax(vis)) and gap >= 60
-        far = [i for i in range(36) if abs((scan[i] - scan[a] + 180) % 360 - 180) >= 60]
-        assert b == max(far, key=lambda i: vis[i])
-        assert active.good_views(vis, scan, count=1, highest=False) == [int(np.argmin(vis))]

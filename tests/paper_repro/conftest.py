@@ -28,3 +28,8 @@ def aism_twin():
 @pytest.fixture(scope="module")
 def paper_experiment():
     return _load("paper_experiment")
+
+
+@pytest.fixture(scope="module")
+def active_twin():
+    return _load("active_twin")

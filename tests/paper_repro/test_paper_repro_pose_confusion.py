@@ -10,7 +10,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from xrayjax import active
+from xrayjax import active, pipelines
 
 PAPER_REPRO = pathlib.Path(__file__).resolve().parents[2] / "paper_repro"
 
@@ -98,7 +98,7 @@ def test_bags_are_disjoint_from_every_other_script(pose_confusion):
     ours = {base + 1 + i for base in pose_confusion.FIRST_SEED.values() for i in range(100)}
     others = {1000 + i for i in range(10)}  # the recipe's negatives and calibration bags
     for kind in ("handgun", "razor_blade"):
-        others |= set(active.twin_recipe(kind).clutter_seeds)
+        others |= set(pipelines.twin_recipe(kind).clutter_seeds)
     bases = [2000, 2100, 3000, 3100, 7000, 7100]  # aism_twin.py, active_twin.py
     bases += [21001, 21101, 22001, 22101, 27001, 27101]  # paper_experiment.py
     others |= {b + i for b in bases for i in range(1000)}

@@ -54,15 +54,3 @@ from ._qlearning import (
     q_learning as q_learning,
     value_iteration as value_iteration,
 )
-from ._twin import (
-    BagViews as BagViews,
-    TwinRecipe as TwinRecipe,
-    TwinSystem as TwinSystem,
-    clutter_crops as clutter_crops,
-    good_views as good_views,
-    inspect_bag as inspect_bag,
-    twin_detector as twin_detector,
-    twin_recipe as twin_recipe,
-    twin_reference_poses as twin_reference_poses,
-    twin_system as twin_system,
-)

@@ -33,12 +33,7 @@ class InspectionConfig:
     - `eps0`, `eps1`, `relative`: the epipolar and trifocal tolerances (eq. 5, eq. 6) for
       the detection box centres are `eps0 + relative * size` and `eps1 + relative * size`
       pixels, size being the square root of the box area (`multiview_consistency`): box
-      centres stray from the projection of one 3D point in proportion to the box. The
-      defaults were chosen on twin development bags (paper_repro/active_twin.py --split dev,
-      distributions in its results): 0.2 lies above the 90th percentiles of d0 / size and
-      d1 / size of the handgun's true detections (0.08, 0.07) and below the 10th
-      percentiles of its false alarms (0.29, 0.81) and of the razor blade's false alarms in
-      d1 / size (5.86).
+      centres stray from the projection of one 3D point in proportion to the box.
     - `max_per_view`: detections per view kept for validation (strongest first).
     """
 

@@ -25,21 +25,56 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="a smaller detector (fewer training renders and codebook entries)",
     )
+    parser.add_argument(
+        "--recipe",
+        default=None,
+        help="the twin detector's recipe, a name or a TOML path (default twin-<threat>)",
+    )
+    parser.add_argument(
+        "--retrain",
+        action="store_true",
+        help="train the detector even when the model cache ($XRAYJAX_CACHE/models, by "
+        "default ~/.cache/xrayjax/models) holds it",
+    )
     parser.add_argument("--out", default="xrayjax_demo.png", help="figure of the inspection (PNG)")
 
 
 def run(args: argparse.Namespace) -> int:
-    import jax
-    import numpy as np
-
-    from xrayjax import active, sim
-    from xrayjax.evaluation import iou
-    from xrayjax.plot import plot_inspection
+    import sys
 
     kind = "handgun" if args.threat == "none" else args.threat
     if args.max_views < 1:
         raise SystemExit("--max-views: expected >= 1")
-    system = active.twin_system(kind, quick=args.quick, verbose=True)
+    print(
+        f"xrayjax demo: the {kind} twin system{' (quick detector)' if args.quick else ''}; "
+        "a first run trains its detector, later runs read it from the model cache",
+        file=sys.stderr,
+        flush=True,
+    )
+
+    import jax
+    import numpy as np
+
+    from xrayjax import active, pipelines, sim
+    from xrayjax.evaluation import iou
+    from xrayjax.plot import plot_inspection
+
+    # Compiled renderer and detector kernels kept beside the models: a later demo skips
+    # most of XLA's compilation (unless the caller chose a compilation cache of its own).
+    if not jax.config.jax_compilation_cache_dir:
+        jax.config.update(
+            "jax_compilation_cache_dir", str(pipelines.twin_cache_dir().parent / "jax")
+        )
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+
+    try:
+        pipelines.twin_recipe(kind, args.quick, args.recipe)
+    except (FileNotFoundError, ValueError) as error:
+        message = str(error).removeprefix("recipe: ").removeprefix("recipe ")
+        raise SystemExit(f"--recipe: {message}") from None
+    system = pipelines.twin_system(
+        kind, quick=args.quick, verbose=True, recipe=args.recipe, retrain=args.retrain
+    )
     print(f"Q matrix (percent of its largest entry; rows: states, columns: rotations), {kind}:")
     print(system.diagram.table(system.q))
     policy = system.diagram.policy(system.q)
@@ -56,8 +91,8 @@ def run(args: argparse.Namespace) -> int:
         f"inspecting bag {args.seed} ({threat or 'no threat'}) from {start:g} deg, "
         f"strategy {args.strategy}"
     )
-    views = active.BagViews(system, bag, args.seed)
-    result, images, truths = active.inspect_bag(system, views, start, config, rng)
+    views = pipelines.BagViews(system, bag, args.seed, verbose=True)
+    result, images, truths = pipelines.inspect_bag(system, views, start, config, rng)
     print(result.summary())
     if threat is not None:
         v = result.final_view

@@ -200,10 +200,10 @@ def _method(label: str, strategy: str, validate: bool, settings: dict):
 def _detect_config(threat: str, table: dict | None):
     import dataclasses
 
-    from xrayjax import active
+    from xrayjax import pipelines
     from xrayjax.detection import DetectConfig
 
-    base = active.twin_recipe(threat).detect
+    base = pipelines.twin_recipe(threat).detect
     fields = {f.name for f in dataclasses.fields(DetectConfig)}
     unknown = sorted(set(table or {}) - fields)
     if unknown:

@@ -42,4 +42,19 @@ from ._sequences import (
     record_sequence as record_sequence,
 )
 from ._series import Series as Series, read_series as read_series, record_series as record_series
+from ._twin import (
+    BagViews as BagViews,
+    TwinRecipe as TwinRecipe,
+    TwinSystem as TwinSystem,
+    clutter_crops as clutter_crops,
+    good_views as good_views,
+    inspect_bag as inspect_bag,
+    scan_states as scan_states,
+    twin_cache_dir as twin_cache_dir,
+    twin_detector as twin_detector,
+    twin_model_key as twin_model_key,
+    twin_recipe as twin_recipe,
+    twin_reference_poses as twin_reference_poses,
+    twin_system as twin_system,
+)
 from ._twin_sequences import twin_bag_sequence as twin_bag_sequence
