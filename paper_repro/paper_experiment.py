@@ -24,6 +24,7 @@ import pathlib
 import sys
 import time
 
+import jax
 import numpy as np
 
 import xrayjax
@@ -264,40 +265,47 @@ def choose(seqs, policy, small):
 
 
 def pair_separation(seqs, threshold, theta=0.3):
-    """d0 (eq. 5) of pairs of strongest detections in views 10 degrees apart and d1 (eq. 6)
-    of triples 10 degrees apart, for each centre of mass, split into true pairs (both on the
-    threat) and pairs with a false alarm."""
+    """d0 (eq. 5) of every pair of detections (score >= threshold) of views 10 degrees apart
+    and d1 (eq. 6) of every triple of such views, for each centre of mass, split into true
+    pairs (all on the threat: a_o > theta) and pairs with a false alarm. The views are taken
+    in disjoint runs of three (i, i + 10, i + 20 degrees)."""
     out = {
         c: {"d0_true": [], "d0_false": [], "d1_true": [], "d1_false": []} for c in pipelines.CENTERS
     }
+    d0_of = jax.jit(jax.vmap(xg.epipolar_distance, in_axes=(None, 0, 0)))
+    d1_of = jax.jit(jax.vmap(xg.transfer_point, in_axes=(None, 0, 0)))
     for seq in seqs:
         n = len(seq)
-        step = (
-            max(1, int(round(10.0 / float(seq.positions_deg[1] - seq.positions_deg[0]))))
-            if n > 1
-            else 1
-        )
+        step = max(1, int(round(10.0 / float(seq.positions_deg[1] - seq.positions_deg[0]))))
         for i in range(0, n - 2 * step, 3 * step):
             idx = [i, i + step, i + 2 * step]
             views = [seq.views[j] for j in idx]
-            if not all(v.scores.size and v.scores[0] >= threshold for v in views):
+            keep = [v.scores >= threshold for v in views]
+            if not all(k.any() for k in keep):
                 continue
             real = []
-            for j, v in zip(idx, views, strict=True):
-                ok = (
-                    seq.truth is not None
-                    and float(np.asarray(iou_matrix(v.boxes[:1], seq.truth[j][None]))[0, 0]) > theta
-                )
-                real.append(ok)
+            for j, v, k in zip(idx, views, keep, strict=True):
+                if seq.truth is None:
+                    real.append(np.zeros(int(k.sum()), bool))
+                else:
+                    a_o = np.asarray(iou_matrix(v.boxes[k], seq.truth[j][None]))[:, 0]
+                    real.append(a_o > theta)
+            pairs = list(itertools.product(*(range(int(k.sum())) for k in keep[:2])))
+            triples = list(itertools.product(*(range(int(k.sum())) for k in keep)))
+            F = xg.fundamental_from_projections(seq.P[idx[0]], seq.P[idx[1]])
+            T = xg.trifocal_from_projections(seq.P[idx[0]], seq.P[idx[1]], seq.P[idx[2]])
             for c in pipelines.CENTERS:
-                m = [v.centers[c][0] for v in views]
-                F = xg.fundamental_from_projections(seq.P[idx[0]], seq.P[idx[1]])
-                d0 = float(xg.epipolar_distance(F, m[0], m[1]))
-                T = xg.trifocal_from_projections(seq.P[idx[0]], seq.P[idx[1]], seq.P[idx[2]])
-                d1 = float(np.linalg.norm(np.asarray(xg.transfer_point(T, m[0], m[1])) - m[2]))
-                both = real[0] and real[1]
-                out[c]["d0_true" if both else "d0_false"].append(d0)
-                out[c]["d1_true" if all(real) else "d1_false"].append(d1)
+                m = [v.centers[c][k] for v, k in zip(views, keep, strict=True)]
+                a, b = (np.array(x) for x in zip(*pairs, strict=True))
+                d0 = np.asarray(d0_of(F, m[0][a], m[1][b]))
+                for d, x, y in zip(d0, a, b, strict=True):
+                    out[c]["d0_true" if real[0][x] and real[1][y] else "d0_false"].append(float(d))
+                a, b, e = (np.array(x) for x in zip(*triples, strict=True))
+                x3 = np.asarray(d1_of(T, m[0][a], m[1][b]))
+                d1 = np.linalg.norm(x3 - m[2][e], axis=1)
+                for d, x, y, z in zip(d1, a, b, e, strict=True):
+                    ok = real[0][x] and real[1][y] and real[2][z]
+                    out[c]["d1_true" if ok else "d1_false"].append(float(d))
     return out
 
 
@@ -371,7 +379,7 @@ def run_kind(kind, args, report, recipe):
         seqs, settings["plain"]["score_threshold"], settings["plain"]["pose_max_distance"]
     )
     entry["confusion"] = {"labels": list(labels), "matrix": cm.tolist()}
-    entry["separation"] = pair_separation(seqs, settings["G"]["score_threshold"])
+    entry["separation"] = pair_separation(seqs, 0.0)
     entry["runtime_s"] = time.time() - t0
     report[kind] = entry
     return settings, entry
@@ -456,7 +464,7 @@ def write(report, args):
             L.append(f"| {lab} | " + " | ".join(str(v) for v in row) + " |")
         L += [
             "",
-            "d0 / d1 (px) of the strongest detections of views 10 degrees apart, by centre of mass (10th / 50th / 90th percentile; true: all on the threat):",
+            "d0 / d1 (px) of all recorded candidates (up to 5 per view, any score) in views 10 / 20 degrees apart, by centre of mass (10th / 50th / 90th percentile; true: all on the threat, a_o > 0.3):",
             "",
             "| centre | d0 true | d0 with a false alarm | d1 true | d1 with a false alarm |",
             "|---|---|---|---|---|",
@@ -578,11 +586,7 @@ def main(argv=None):
                 "plain": settings["plain"],
                 "G": settings["G"],
                 "development": {
-                    label: {
-                        "pr": r["prf"][0]["pr"],
-                        "re": r["prf"][0]["re"],
-                        "f1": r["prf"][0]["f1"],
-                    }
+                    label: {k: r["prf"][0][k] for k in ("pr", "re", "f1", "false_alarms", "f1_all")}
                     for label, r in entry["rows"].items()
                 },
             }
@@ -591,7 +595,8 @@ def main(argv=None):
             data,
             "The paper's protocol on digital-twin recorded sequences: the inspection's settings,\n"
             "chosen on the development split below by paper_repro/paper_experiment.py --choose\n"
-            "(grid search; F1 at a_o > 0.3 of Q-active, and of Q-active + G for the G settings).\n"
+            "(grid search; F1 at a_o > 0.3 of Q-active, and of Q-active + G for the G settings,\n"
+            "counting the threat-free bag's final detections as false alarms: f1_all).\n"
             "`development` holds the figures (a_o > 0.3) they reached there. Packages: "
             + ", ".join(f"{k} {v}" for k, v in report["packages"].items()),
         )
