@@ -31,14 +31,12 @@ import numpy as np  # noqa: E402
 import optimistix as optx  # noqa: E402
 import scipy.optimize  # noqa: E402
 
-from xrayjax.calibration import calibrate_rig  # noqa: E402
-from xrayjax.calibration._refine import NORMAL_CHOLESKY  # noqa: E402
-from xrayjax.calibration._rig import (  # noqa: E402
-    _jacobian_matrix,
-    _pointwise_residuals as pointwise_residuals,
-    _residuals,
-    _rig_problem,
-    _setup,
+from xrayjax.calibration import (  # noqa: E402
+    calibrate_rig,
+    pointwise_rig_residuals,
+    rig_jacobian,
+    rig_problem,
+    rig_residuals,
     rig_solver,
 )
 from xrayjax.sim import Rig  # noqa: E402
@@ -79,7 +77,7 @@ def rms(residuals):
     return float(np.sqrt(np.mean(np.sum(r**2, axis=1))))
 
 
-def optimistix_solve(solver, fn=_residuals, jac="fwd"):
+def optimistix_solve(solver, fn=rig_residuals, jac="fwd"):
     @eqx.filter_jit
     def solve(q0, problem):
         sol = optx.least_squares(
@@ -102,19 +100,17 @@ def main():
     print(f"load average at the start: {os.getloadavg()[0]:.2f} (1 min)")
 
     # the public function from its own DLT start; the others solve the same whitened
-    # problem from the same (DLT) start
-    Xv, xv, wv, g, *_ = _rig_problem(xs, gammas, X, None, None, (True, True, False, True), False)
-    free = (True,) * 13 + (False, False) + (True,) * (n_views - 1)
-    prob, q0, _, _ = jax.jit(_setup, static_argnums=(4, 5, 6))(Xv, xv, wv, g, None, free, False)
+    # problem (rig_problem: calibrate_rig's) from the same (DLT) start
+    prob, q0 = rig_problem(xs, gammas, X)
     lm = optimistix_solve(rig_solver(1e-4, 1e-4))
     stock = optimistix_solve(
-        optx.LevenbergMarquardt(rtol=1e-8, atol=1e-8, linear_solver=NORMAL_CHOLESKY),
-        pointwise_residuals,
+        optx.LevenbergMarquardt(rtol=1e-8, atol=1e-8, linear_solver=lx.Normal(lx.Cholesky())),
+        pointwise_rig_residuals,
     )
 
-    residual = jax.jit(lambda q: pointwise_residuals(q, prob).ravel())
-    jacfwd = jax.jit(lambda q: jax.jacfwd(pointwise_residuals)(q, prob).reshape(-1, q.shape[0]))
-    structured = jax.jit(lambda q: _jacobian_matrix(q, prob))
+    residual = jax.jit(lambda q: pointwise_rig_residuals(q, prob).ravel())
+    jacfwd = jax.jit(lambda q: jax.jacfwd(pointwise_rig_residuals)(q, prob).reshape(-1, q.shape[0]))
+    structured = jax.jit(lambda q: rig_jacobian(q, prob))
 
     def scipy_lm(jac):
         # scipy's default tolerances (ftol = xtol = gtol = 1e-8)
@@ -170,7 +166,7 @@ def main():
     final = {names[0]: (float(out[names[0]].rms), int(out[names[0]].steps))}
     for name in names[1:3]:
         q, steps, _ = out[name]
-        final[name] = (rms(pointwise_residuals(q, prob)), int(steps))
+        final[name] = (rms(pointwise_rig_residuals(q, prob)), int(steps))
     for name in names[3:6]:
         final[name] = (rms(out[name].fun), int(out[name].nfev))
     _, K, dist, rvecs, tvecs = out[names[6]]
@@ -207,32 +203,32 @@ def ablation(prob, q0, repeat, reference):
     variants = {
         "chosen: damping 1e-3, tol 1e-4, structured Jacobian, Cholesky": (
             rig_solver(1e-4, 1e-4),
-            _residuals,
+            rig_residuals,
             "fwd",
         ),
         "stock LevenbergMarquardt (damping 1), tol 1e-8": (
             rig_solver(1e-8, 1e-8, 1.0),
-            _residuals,
+            rig_residuals,
             "fwd",
         ),
-        "damping 1 (stock), tol 1e-4": (rig_solver(1e-4, 1e-4, 1.0), _residuals, "fwd"),
-        "damping 1e-3, tol 1e-8": (rig_solver(1e-8, 1e-8), _residuals, "fwd"),
-        "damping 1e-3, tol 1e-6": (rig_solver(1e-6, 1e-6), _residuals, "fwd"),
-        "damping 1e-6, tol 1e-4": (rig_solver(1e-4, 1e-4, 1e-6), _residuals, "fwd"),
+        "damping 1 (stock), tol 1e-4": (rig_solver(1e-4, 1e-4, 1.0), rig_residuals, "fwd"),
+        "damping 1e-3, tol 1e-8": (rig_solver(1e-8, 1e-8), rig_residuals, "fwd"),
+        "damping 1e-3, tol 1e-6": (rig_solver(1e-6, 1e-6), rig_residuals, "fwd"),
+        "damping 1e-6, tol 1e-4": (rig_solver(1e-4, 1e-4, 1e-6), rig_residuals, "fwd"),
         "jacfwd through every point instead of the structured Jacobian": (
             rig_solver(1e-4, 1e-4),
-            pointwise_residuals,
+            pointwise_rig_residuals,
             "fwd",
         ),
-        "Jacobian by jacrev (options jac='bwd')": (rig_solver(1e-4, 1e-4), _residuals, "bwd"),
+        "Jacobian by jacrev (options jac='bwd')": (rig_solver(1e-4, 1e-4), rig_residuals, "bwd"),
         "QR of the damped Jacobian instead of Cholesky": (
             eqx.tree_at(lambda s: s.descent.linear_solver, rig_solver(1e-4, 1e-4), lx.QR()),
-            _residuals,
+            rig_residuals,
             "fwd",
         ),
         "IndirectLevenbergMarquardt (trust radius, lambda_0 = 1), tol 1e-4": (
             optx.IndirectLevenbergMarquardt(rtol=1e-4, atol=1e-4),
-            _residuals,
+            rig_residuals,
             "fwd",
         ),
     }
@@ -246,7 +242,7 @@ def ablation(prob, q0, repeat, reference):
     print("|---|---|---|---|---|")
     for name in rows:
         q, steps, result = out[name]
-        r = rms(pointwise_residuals(q, prob)) - reference
+        r = rms(pointwise_rig_residuals(q, prob)) - reference
         ok = "" if result == optx.RESULTS.successful else " (not converged)"
         print(
             f"| {name} | {cold[name]:.2f} | {1e3 * warm[name]:.1f} | {int(steps)}{ok} | {r:.1e} |"

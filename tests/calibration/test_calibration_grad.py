@@ -18,14 +18,22 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
+from jax.flatten_util import ravel_pytree
 
 from xrayjax import geometry as g
 from xrayjax.calibration import (
+    RigProblem,
     StageRig,
-    _refine,
-    _rig,
-    normalizing_transform,
+    calibrate_rig,
+    pointwise_rig_residuals,
+    projection_chart,
+    projection_residuals,
     refine_projection,
+    rig_jacobian,
+    rig_problem,
+    rig_residuals,
+    rig_solver,
     rotation_from_vector,
 )
 
@@ -75,23 +83,11 @@ def pinhole_scene(n=12, seed=0):
     return P, P0, X, x
 
 
-def chart_args(P0, X, x, sqrt_w=None):
-    """The `args` of `_projection_residuals` as `refine_projection` builds them."""
-    T3, T2 = normalizing_transform(X), normalizing_transform(x)
-    Xn = X @ T3[:3, :3].T + T3[None, :3, 3]
-    xn = x @ T2[:2, :2].T + T2[None, :2, 2]
-    Pn0 = T2 @ P0 @ jnp.linalg.inv(T3)
-    Pn0 = Pn0 / jnp.linalg.norm(Pn0)
-    basis = _refine._tangent_basis(Pn0.reshape(-1))
-    sqrt_w = jnp.ones(X.shape[0]) if sqrt_w is None else jnp.asarray(sqrt_w)
-    return (Pn0, basis, Xn, xn, T2[0, 0], sqrt_w)
-
-
 def test_projection_chart_residual_jacobian():
     _, P0, X, x = pinhole_scene()
     sqrt_w = np.random.default_rng(1).uniform(0.5, 1.0, X.shape[0])  # a reweighting round
-    args = chart_args(P0, X, x, sqrt_w)
-    residuals = jax.jit(lambda d: _refine._projection_residuals(d, args))
+    chart = projection_chart(P0, X, x, sqrt_w)
+    residuals = jax.jit(lambda d: projection_residuals(d, chart))
     d = 0.01 * np.random.default_rng(2).normal(size=11)  # away from the chart's origin
     fd = central_jacobian(residuals, d, 1e-6)
     assert_derivative(jax.jit(jax.jacfwd(residuals))(d), fd)
@@ -100,9 +96,10 @@ def test_projection_chart_residual_jacobian():
 
 def test_gauss_newton_step_on_the_chart_reduces_the_residual():
     P, P0, X, x = pinhole_scene()
-    args = chart_args(P0, X, x)
-    residuals = jax.jit(lambda d: _refine._projection_residuals(d, args).reshape(-1))
+    chart = projection_chart(P0, X, x)
+    residuals = jax.jit(lambda d: projection_residuals(d, chart).reshape(-1))
     d0 = jnp.zeros(11)
+    np.testing.assert_allclose(chart.projection(d0), P0 / np.linalg.norm(P0), rtol=1e-12)
     r0 = np.asarray(residuals(d0))
     J = np.asarray(jax.jit(jax.jacfwd(residuals))(d0))
     step = np.linalg.lstsq(J, -r0, rcond=None)[0]
@@ -141,7 +138,7 @@ RIG = StageRig(
 GAMMAS = np.deg2rad([0.0, 25.0, 50.0])
 
 
-def rig_problem(n=8, seed=0):
+def full_rig_problem(n=8, seed=0):
     """The rig fit's problem with every parameter free (identity transform, zero start: q is
     the full vector of rig fields and angle offsets), exact pixels of a perturbed rig, one
     padding entry (weight 0), and the true q."""
@@ -149,13 +146,13 @@ def rig_problem(n=8, seed=0):
     V = GAMMAS.shape[0]
     target = rng.uniform(-40.0, 40.0, (n, 3))
     offsets = np.r_[0.0, rng.normal(0.0, 0.003, V - 1)]
-    q_true = np.r_[_rig._rig_to_vector(RIG), offsets[1:]]
+    q_true = np.r_[ravel_pytree(RIG)[0], offsets[1:]]  # the fields in RigProblem's order
     Ps = np.asarray(jax.vmap(RIG.projection)(GAMMAS + offsets))
     x = np.stack([np.asarray(g.project(P, target)) for P in Ps])
     w = np.ones((V, n))
     w[1, -1], x[1, -1] = 0.0, 0.0  # a marker view 1 does not see
     p = q_true.shape[0]
-    problem = _rig._Problem(
+    problem = RigProblem(
         X=jnp.asarray(np.broadcast_to(target, (V, n, 3))),
         x=jnp.asarray(x),
         w=jnp.asarray(w),
@@ -167,22 +164,23 @@ def rig_problem(n=8, seed=0):
 
 
 def test_rig_residual_jacobian_matches_finite_differences_and_autodiff():
-    problem, q_true = rig_problem()
+    problem, q_true = full_rig_problem()
     q = q_true * (1 + 1e-3 * np.random.default_rng(4).normal(size=q_true.shape))
-    residuals = jax.jit(lambda q: _rig._residuals(q, problem))
+    assert np.abs(np.asarray(rig_residuals(jnp.asarray(q_true), problem))).max() < 1e-9
+    residuals = jax.jit(lambda q: rig_residuals(q, problem))
     fd = central_jacobian(residuals, q, steps_for(q))
     J = jax.jit(jax.jacfwd(residuals))(q)  # the hand-written chain rule (custom_jvp)
     assert_derivative(J, fd)
     assert np.all(np.asarray(J)[1, -1] == 0)  # padding has no derivative
-    pointwise = jax.jit(jax.jacfwd(lambda q: _rig._pointwise_residuals(q, problem)))(q)
+    pointwise = jax.jit(jax.jacfwd(lambda q: pointwise_rig_residuals(q, problem)))(q)
     np.testing.assert_allclose(J, pointwise, rtol=1e-9, atol=1e-9 * np.abs(fd).max())
 
 
 def test_gauss_newton_step_on_the_rig_reduces_the_residual():
-    problem, q_true = rig_problem()
+    problem, q_true = full_rig_problem()
     rng = np.random.default_rng(5)
     q0 = q_true + steps_for(q_true) * 1e3 * rng.normal(size=q_true.shape)
-    residuals = jax.jit(lambda q: _rig._residuals(q, problem).reshape(-1))
+    residuals = jax.jit(lambda q: rig_residuals(q, problem).reshape(-1))
     r0 = np.asarray(residuals(q0))
     J = np.asarray(jax.jit(jax.jacfwd(residuals))(q0))
     step = np.linalg.lstsq(J, -r0, rcond=None)[0]
@@ -191,17 +189,41 @@ def test_gauss_newton_step_on_the_rig_reduces_the_residual():
     assert np.linalg.norm(r1) < 1e-2 * np.linalg.norm(r0)
 
 
+def test_rig_problem_is_the_fit_of_calibrate_rig():
+    """`rig_problem`'s whitened problem, solved by optimistix with `rig_solver`, gives
+    `calibrate_rig`'s fit; its Jacobian is orthonormal at the start."""
+    rng = np.random.default_rng(6)
+    target = rng.uniform(-40.0, 40.0, (10, 3))
+    gammas = np.deg2rad([0.0, 20.0, 40.0, 60.0])
+    xs = [np.asarray(g.project(RIG.projection(t), target)) for t in gammas]
+    xs = [x + rng.normal(0.0, 0.1, x.shape) for x in xs]
+    problem, q0 = rig_problem(xs, gammas, target, intrinsics="general")
+    J = np.asarray(rig_jacobian(q0, problem))
+    assert J.shape == (4 * 10 * 2, q0.shape[0])
+    np.testing.assert_allclose(J.T @ J, np.eye(q0.shape[0]), atol=1e-6)
+    sol = optx.least_squares(
+        rig_residuals, rig_solver(1e-4, 1e-4), q0, problem, max_steps=256, throw=False
+    )
+    assert sol.result == optx.RESULTS.successful
+    fit = calibrate_rig(xs, gammas, target, intrinsics="general")
+    np.testing.assert_allclose(
+        problem.projections(sol.value), fit.projections, rtol=1e-9, atol=1e-9
+    )
+    np.testing.assert_allclose(problem.rig(sol.value).f, fit.rig.f, rtol=1e-9)
+    np.testing.assert_allclose(problem.angle_offsets(sol.value), fit.angle_offsets, atol=1e-12)
+
+
 def test_stage_rig_projection_wrt_stage_angle_and_fields():
     gamma = np.asarray(0.4)
     assert_derivative(
         jax.jit(jax.jacfwd(RIG.projection))(gamma), central_jacobian(RIG.projection, gamma, 1e-6)
     )
     # w.r.t. every field: the rig as a pytree against differences on its parameter vector
-    v = jnp.asarray(_rig._rig_to_vector(RIG))
-    of_vector = lambda v: _rig._rig_from_vector(v).projection(gamma)  # noqa: E731
+    v, of_vector_fields = ravel_pytree(RIG)
+    of_vector = lambda v: of_vector_fields(v).projection(gamma)  # noqa: E731
     fd = central_jacobian(of_vector, v, steps_for(v))
     tree = jax.jit(jax.jacrev(lambda rig: rig.projection(gamma)))(RIG)
-    columns = [np.asarray(getattr(tree, k)).reshape(3, 4, -1) for k in _rig._FIELDS]
+    columns = [np.asarray(leaf).reshape(3, 4, -1) for leaf in jax.tree.leaves(tree)]
     assert_derivative(np.concatenate(columns, axis=-1), fd)
     assert isinstance(tree, StageRig) and eqx.is_array(tree.f)
 

@@ -16,14 +16,23 @@ from ._plate import (
 )
 from ._refine import (
     CalibrationResult as CalibrationResult,
+    ProjectionChart as ProjectionChart,
+    projection_chart as projection_chart,
+    projection_residuals as projection_residuals,
     refine_projection as refine_projection,
     robust_weights as robust_weights,
 )
 from ._rig import (
     MarkerDetection as MarkerDetection,
     RigCalibration as RigCalibration,
+    RigProblem as RigProblem,
     StageRig as StageRig,
     calibrate_rig as calibrate_rig,
+    pointwise_rig_residuals as pointwise_rig_residuals,
+    rig_jacobian as rig_jacobian,
+    rig_problem as rig_problem,
+    rig_residuals as rig_residuals,
+    rig_solver as rig_solver,
     rotation_from_vector as rotation_from_vector,
 )
 from ._target import (

@@ -63,13 +63,57 @@ def robust_weights(errors: Float[Array, "*n"], loss: Loss, scale: ArrayLike) -> 
     raise ValueError(f"loss: expected one of {_LOSSES}, got {loss!r}")
 
 
-def _projection_residuals(d: Float[Array, " 11"], args) -> Float[Array, "n 2"]:
-    # Chart of projective 3x4 matrices around Pn0: Pn0 + basis @ d, with basis orthogonal to Pn0
-    # (11 parameters: the scale gauge is fixed). Coordinates are Hartley-normalised; dividing by
-    # the image normalisation scale gives the residuals back in pixels.
-    Pn0, basis, Xn, xn, pixel_scale, sqrt_w = args
-    Pn = Pn0 + (basis @ d).reshape(3, 4)
-    return (project_points(Pn, Xn) - xn) / pixel_scale * sqrt_w[:, None]
+class ProjectionChart(eqx.Module):
+    """The chart of projection matrices in which `refine_projection` fits, with the data of
+    the fit.
+
+    Coordinates are Hartley-normalised (`normalizing_transform`: `T3` of the 3D points, `T2`
+    of the pixels). The 11 parameters `d` move the normalised start `Pn0` (unit Frobenius
+    norm) in the plane orthogonal to it, `Pn(d) = Pn0 + reshape(basis @ d, (3, 4))`, which
+    fixes the scale gauge of `P`; `d = 0` is the start.
+
+    **Fields:**
+
+    - `Pn0`: `(3, 4)` the normalised start `T2 P0 T3^-1 / |T2 P0 T3^-1|`.
+    - `basis`: `(12, 11)` orthonormal basis of the plane orthogonal to `Pn0` (row-major
+      entries of a 3x4 matrix).
+    - `Xn`: `(n, 3)` normalised 3D points; `xn`: `(n, 2)` normalised pixels.
+    - `T3`: `(4, 4)` and `T2`: `(3, 3)` the normalising transforms.
+    - `sqrt_w`: `(n,)` square roots of the point weights (ones for l2).
+    """
+
+    Pn0: Float[Array, "3 4"]
+    basis: Float[Array, "12 11"]
+    Xn: Float[Array, "n 3"]
+    xn: Float[Array, "n 2"]
+    T3: Float[Array, "4 4"]
+    T2: Float[Array, "3 3"]
+    sqrt_w: Float[Array, " n"]
+
+    def projection(self, d: Float[ArrayLike, " 11"]) -> Float[Array, "3 4"]:
+        """The projection matrix `(3, 4)` in pixels at chart parameters `d`, unit Frobenius
+        norm: `T2^-1 Pn(d) T3`, normalised."""
+        Pn = self.Pn0 + (self.basis @ jnp.asarray(d)).reshape(3, 4)
+        P = jnp.linalg.solve(self.T2, Pn @ self.T3)
+        return P / jnp.linalg.norm(P)
+
+
+def projection_residuals(d: Float[Array, " 11"], chart: ProjectionChart) -> Float[Array, "n 2"]:
+    """The residuals that `refine_projection` minimises: the reprojection errors
+    `project(P(d), X_i) - x_i` in pixels, each point's scaled by `sqrt_w[i]`, with `P(d)`
+    the chart's projection matrix at `d` (`ProjectionChart`). The residual function for
+    `optimistix.least_squares(projection_residuals, solver, d0, chart)`.
+
+    **Arguments:**
+
+    - `d`: `(11,)` chart parameters.
+    - `chart`: a `ProjectionChart` (`projection_chart`).
+
+    **Returns:** `(n, 2)` weighted residuals in pixels.
+    """
+    # Normalised coordinates; dividing by the image normalisation scale gives pixels.
+    Pn = chart.Pn0 + (chart.basis @ d).reshape(3, 4)
+    return (project_points(Pn, chart.Xn) - chart.xn) / chart.T2[0, 0] * chart.sqrt_w[:, None]
 
 
 def _tangent_basis(p: Float[Array, " 12"]) -> Float[Array, "12 11"]:
@@ -78,6 +122,55 @@ def _tangent_basis(p: Float[Array, " 12"]) -> Float[Array, "12 11"]:
     p = jax.lax.stop_gradient(p)
     _, _, vt = jnp.linalg.svd(p[None, :], full_matrices=True)
     return vt[1:].T
+
+
+def _chart(P0: Array, X: Array, x: Array, sqrt_w: Array) -> ProjectionChart:
+    T3 = normalizing_transform(X)
+    T2 = normalizing_transform(x)
+    Pn0 = T2 @ P0 @ jnp.linalg.inv(T3)
+    Pn0 = Pn0 / jnp.linalg.norm(Pn0)
+    return ProjectionChart(
+        Pn0=Pn0,
+        basis=_tangent_basis(Pn0.reshape(-1)),
+        Xn=apply_transform(T3, X),
+        xn=apply_transform(T2, x),
+        T3=T3,
+        T2=T2,
+        sqrt_w=sqrt_w,
+    )
+
+
+def projection_chart(
+    P0: Float[ArrayLike, "3 4"],
+    X: Float[ArrayLike, "n 3"],
+    x: Float[ArrayLike, "n 2"],
+    sqrt_w: Float[ArrayLike, " n"] | None = None,
+) -> ProjectionChart:
+    """The chart and data of `refine_projection`'s fit around the start `P0`
+    (`ProjectionChart`), for `projection_residuals`. Jittable.
+
+    **Arguments:**
+
+    - `P0`: `(3, 4)` the start, e.g. from `dlt`.
+    - `X`: `(n, 3)` 3D marker positions, `n >= 6`; `x`: `(n, 2)` their pixels.
+    - `sqrt_w`: `(n,)` square roots of the point weights (default ones).
+
+    **Returns:** a `ProjectionChart`.
+    """
+    X, x = check_correspondences(X, x, minimum=6)
+    P0 = as_float_array(P0, "P0", (3, 4)).astype(X.dtype)
+    if P0.shape != (3, 4):
+        raise ValueError(f"P0: expected shape (3, 4), got {P0.shape}")
+    n = X.shape[0]
+    if sqrt_w is None:
+        sqrt_w = jnp.ones(n, X.dtype)
+    else:
+        sqrt_w = as_float_array(sqrt_w, "sqrt_w", ()).astype(X.dtype)
+        if sqrt_w.shape != (n,):
+            raise ValueError(
+                f"sqrt_w: expected shape ({n},) (one weight per point), got {sqrt_w.shape}"
+            )
+    return _chart(P0, X, x, sqrt_w)
 
 
 def _summary(P, X, x, inlier_threshold, max_rms, result, steps) -> CalibrationResult:
@@ -106,24 +199,16 @@ def _summary(P, X, x, inlier_threshold, max_rms, result, steps) -> CalibrationRe
 
 @eqx.filter_jit
 def _refine(P0, X, x, loss, loss_scale, inlier_threshold, max_rms, rounds, rtol, atol, max_steps):
-    T3 = normalizing_transform(X)
-    T2 = normalizing_transform(x)
-    Xn = apply_transform(T3, X)
-    xn = apply_transform(T2, x)
-    Pn0 = T2 @ P0 @ jnp.linalg.inv(T3)
-    Pn0 = Pn0 / jnp.linalg.norm(Pn0)
-    basis = _tangent_basis(Pn0.reshape(-1))
-    pixel_scale = T2[0, 0]
+    chart = _chart(P0, X, x, jnp.ones(X.shape[0], X.dtype))
     solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol, linear_solver=NORMAL_CHOLESKY)
 
     def errors_at(d):
-        unweighted = (Pn0, basis, Xn, xn, pixel_scale, jnp.ones(X.shape[0], X.dtype))
-        return jnp.linalg.norm(_projection_residuals(d, unweighted), axis=-1)
+        return jnp.linalg.norm(projection_residuals(d, chart), axis=-1)
 
     def solve(d, sqrt_w):
-        args = (Pn0, basis, Xn, xn, pixel_scale, sqrt_w)
+        weighted = eqx.tree_at(lambda c: c.sqrt_w, chart, sqrt_w)
         sol = optx.least_squares(
-            _projection_residuals, solver, d, args, max_steps=max_steps, throw=False
+            projection_residuals, solver, d, weighted, max_steps=max_steps, throw=False
         )
         return sol.value, sol.result, sol.stats["num_steps"]
 
@@ -137,10 +222,7 @@ def _refine(P0, X, x, loss, loss_scale, inlier_threshold, max_rms, rounds, rtol,
 
     if rounds > 1:
         d, result, steps = jax.lax.fori_loop(1, rounds, reweight, (d, result, steps))
-    Pn = Pn0 + (basis @ d).reshape(3, 4)
-    P = jnp.linalg.solve(T2, Pn @ T3)
-    P = P / jnp.linalg.norm(P)
-    return _summary(P, X, x, inlier_threshold, max_rms, result, steps)
+    return _summary(chart.projection(d), X, x, inlier_threshold, max_rms, result, steps)
 
 
 def refine_projection(

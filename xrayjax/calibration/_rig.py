@@ -211,35 +211,61 @@ def _rig_from_vector(v: Array) -> StageRig:
     return StageRig(**parts)
 
 
-class _Problem(eqx.Module):
-    # The rig fit on views padded to n markers: point k of view v counts with weight
-    # w[v, k] (1 observed, 0 padding). Parameters q map to the full vector (rig fields,
-    # angle offsets of views 1..V-1) as start + transform @ q.
-    X: Array  # (V, n, 3)
-    x: Array  # (V, n, 2)
-    w: Array  # (V, n)
-    gammas: Array  # (V,)
-    start: Array  # (15 + V - 1,)
-    transform: Array  # (15 + V - 1, p)
+class RigProblem(eqx.Module):
+    """The least-squares problem of `calibrate_rig`: views padded to `n` markers, point `k`
+    of view `v` counting with weight `w[v, k]` (1 observed, 0 padding), and the map from the
+    fit's parameters `q` `(p,)` to the full parameter vector `start + transform @ q`, whose
+    entries are the `StageRig` fields in the order `f, u0, v0, rotation (3), translation
+    (3), axis_angles (2), axis_offset (2), aspect, skew` and then the angle offsets of views
+    1 to V-1 (view 0's is 0). `rig_problem` builds it as `calibrate_rig` does (`transform`
+    whitens the Jacobian at the start and leaves out fixed parameters); any other `start`
+    and `transform` (e.g. zeros and the identity: `q` is the full vector) define the same
+    residuals in other coordinates.
+
+    **Fields:**
+
+    - `X`: `(V, n, 3)` 3D marker positions per view; `x`: `(V, n, 2)` their pixels.
+    - `w`: `(V, n)` weights (1 or 0).
+    - `gammas`: `(V,)` nominal stage angles, radians.
+    - `start`: `(m,)` the full vector at `q = 0`, `m = 15 + V - 1`.
+    - `transform`: `(m, p)` the map of `q` into the full vector.
+    """
+
+    X: Float[Array, "V n 3"]
+    x: Float[Array, "V n 2"]
+    w: Float[Array, "V n"]
+    gammas: Float[Array, " V"]
+    start: Float[Array, " m"]
+    transform: Float[Array, "m p"]
+
+    def rig(self, q: Float[Array, " p"]) -> StageRig:
+        """The `StageRig` at parameters `q`."""
+        return _rig_from_vector((self.start + self.transform @ q)[:_N_RIG])
+
+    def angle_offsets(self, q: Float[Array, " p"]) -> Float[Array, " V"]:
+        """`(V,)` the stage-angle offsets at parameters `q` (radians; the first is 0)."""
+        full = self.start + self.transform @ q
+        return jnp.concatenate([jnp.zeros(1, full.dtype), full[_N_RIG:]])
+
+    def projections(self, q: Float[Array, " p"]) -> Float[Array, "V 3 4"]:
+        """`(V, 3, 4)` the views' projection matrices at parameters `q`:
+        `rig(q).projection(gammas + angle_offsets(q))`."""
+        full = self.start + self.transform @ q
+        rig = _rig_from_vector(full[:_N_RIG])
+        offsets = jnp.concatenate([jnp.zeros(1, full.dtype), full[_N_RIG:]])
+        return jax.vmap(rig.projection)(self.gammas + offsets)
 
 
-def _projections(q: Array, problem: _Problem) -> Array:
-    full = problem.start + problem.transform @ q
-    rig = _rig_from_vector(full[:_N_RIG])
-    offsets = jnp.concatenate([jnp.zeros(1, full.dtype), full[_N_RIG:]])
-    return jax.vmap(rig.projection)(problem.gammas + offsets)
-
-
-def _homogeneous_images(Ps: Array, problem: _Problem) -> tuple[Array, Array]:
+def _homogeneous_images(Ps: Array, problem: RigProblem) -> tuple[Array, Array]:
     Xh = jnp.concatenate([problem.X, jnp.ones_like(problem.X[..., :1])], axis=-1)
     return Xh, jnp.einsum("vab,vnb->vna", Ps, Xh)
 
 
-def _residuals_and_jacobian(q: Array, problem: _Problem) -> tuple[Array, Array]:
+def _residuals_and_jacobian(q: Array, problem: RigProblem) -> tuple[Array, Array]:
     # Residuals (V, n, 2) and their Jacobian (V, n, 2, p) by the chain rule through the
     # V projection matrices: d project(P, X) / dP in closed form, dP / dq by jacfwd of the
     # small map q -> (V, 3, 4). Much cheaper than jacfwd through every point.
-    dPs, Ps = jax.jacfwd(lambda q: (_projections(q, problem),) * 2, has_aux=True)(q)
+    dPs, Ps = jax.jacfwd(lambda q: (problem.projections(q),) * 2, has_aux=True)(q)
     Xh, u = _homogeneous_images(Ps, problem)
     depth = u[..., 2:]
     proj = u[..., :2] / depth
@@ -249,19 +275,39 @@ def _residuals_and_jacobian(q: Array, problem: _Problem) -> tuple[Array, Array]:
     return (proj - problem.x) * weight, J
 
 
-def _pointwise_residuals(q: Array, problem: _Problem) -> Array:
-    Ps = _projections(q, problem)
+def pointwise_rig_residuals(q: Float[Array, " p"], problem: RigProblem) -> Float[Array, "V n 2"]:
+    """The values of `rig_residuals`, with JAX's own derivatives (through every point, in
+    `q` and in `problem`) instead of its structured Jacobian: a reference for that Jacobian,
+    and slower in `q`."""
+    Ps = problem.projections(q)
     _, u = _homogeneous_images(Ps, problem)
     return (u[..., :2] / u[..., 2:] - problem.x) * problem.w[..., None]
 
 
 @jax.custom_jvp
-def _residuals(q: Array, problem: _Problem) -> Array:
-    return _pointwise_residuals(q, problem)
+def rig_residuals(q: Float[Array, " p"], problem: RigProblem) -> Float[Array, "V n 2"]:
+    """The residuals that `calibrate_rig` minimises: the reprojection errors
+    `project(P_v, X[v, k]) - x[v, k]` in pixels, times the weight `w[v, k]` (0 for padding),
+    with `P_v = problem.projections(q)[v]`. The residual function for
+    `optimistix.least_squares(rig_residuals, rig_solver(...), q0, problem)`.
+
+    Its derivative in `q` (forward and reverse mode) is the chain rule through the `V`
+    projection matrices (`rig_jacobian`), much cheaper than differentiating every point.
+    Derivatives with respect to `problem` (the data) are not propagated: they come out as
+    zero (`pointwise_rig_residuals` has them).
+
+    **Arguments:**
+
+    - `q`: `(p,)` the fit's parameters (`RigProblem`).
+    - `problem`: a `RigProblem` (`rig_problem`).
+
+    **Returns:** `(V, n, 2)` weighted residuals in pixels.
+    """
+    return pointwise_rig_residuals(q, problem)
 
 
-@_residuals.defjvp
-def _residuals_jvp(primals, tangents):
+@rig_residuals.defjvp
+def _rig_residuals_jvp(primals, tangents):
     # Only derivatives in q are used (the data are constants of the fit).
     q, problem = primals
     dq, _ = tangents
@@ -269,7 +315,9 @@ def _residuals_jvp(primals, tangents):
     return r, J @ dq
 
 
-def _jacobian_matrix(q: Array, problem: _Problem) -> Array:
+def rig_jacobian(q: Float[Array, " p"], problem: RigProblem) -> Float[Array, "K p"]:
+    """The Jacobian of `rig_residuals` in `q` as a matrix `(V n 2, p)` (rows in the order of
+    the flattened residuals), by the chain rule through the `V` projection matrices."""
     return _residuals_and_jacobian(q, problem)[1].reshape(-1, q.shape[0])
 
 
@@ -306,10 +354,10 @@ class _LevenbergMarquardt(optx.AbstractGaussNewton):
 def rig_solver(
     rtol: float | Array, atol: float | Array, initial_damping: float = 1e-3
 ) -> optx.AbstractLeastSquaresSolver:
-    """The Levenberg-Marquardt solver of `calibrate_rig` (private helper of the module and its
-    benchmark): damped Gauss-Newton steps from the normal equations (Cholesky), trust region
+    """The Levenberg-Marquardt solver of `calibrate_rig` (`rtol = atol = 1e-4` there in
+    float64): damped Gauss-Newton steps from the normal equations (Cholesky), trust region
     as `optimistix.LevenbergMarquardt`, first damping `initial_damping` relative to the
-    whitened `J^T J = I`."""
+    whitened `J^T J = I` of `rig_problem`'s parameters (optimistix's default is 1)."""
     return _LevenbergMarquardt(
         rtol=rtol,
         atol=atol,
@@ -429,8 +477,8 @@ def _setup(X, x, w, gammas, rig0, free, general):
     # even along the nearly degenerate directions of a rig (focal length against distance,
     # principal point against pose). Directions with s < 1e-7 s_max (of the column-scaled
     # Jacobian) stay scaled by 1e7 / s_max (truly degenerate: a gauge).
-    problem = _Problem(X, x, w, gammas, start, embed)
-    W, _ = _whitening(_jacobian_matrix(q0, problem), 1e-7)
+    problem = RigProblem(X, x, w, gammas, start, embed)
+    W, _ = _whitening(rig_jacobian(q0, problem), 1e-7)
     problem = eqx.tree_at(lambda p: p.transform, problem, embed @ W)
     return problem, q0, embed, flags
 
@@ -444,7 +492,7 @@ def _calibrate(X, x, w, gammas, flat, view, marker, rig0, free, general, tols, m
     problem, q0, embed, flags = _setup(X, x, w, gammas, rig0, free, general)
     start = problem.start
     sol = optx.least_squares(
-        _residuals, rig_solver(rtol, atol), q0, problem, max_steps=max_steps, throw=False
+        rig_residuals, rig_solver(rtol, atol), q0, problem, max_steps=max_steps, throw=False
     )
     q = sol.value
     # the residuals and Jacobian at the solution from the solver's last accepted step
@@ -655,6 +703,90 @@ def _rig_problem(views, gammas, target, rig0, marker_ids, free_mask, general):
     return X, x, w, gammas.astype(dtype), flat, view, marker, start, tuple(free.tolist())
 
 
+def _checked_inputs(views, gammas, target, rig0, marker_ids, intrinsics, fits, detection):
+    # calibrate_rig's inputs (marker sets, or images: detected and matched) -> the checked
+    # arrays of `_rig_problem`, whether the intrinsics are general, and the per-view fits
+    # of images (or None).
+    if intrinsics not in ("square", "general"):
+        raise ValueError(f"intrinsics: expected 'square' or 'general', got {intrinsics!r}")
+    view_fits = None
+    if len(views) and all(_is_image(v) for v in views):
+        detection = MarkerDetection() if detection is None else detection
+        views, marker_ids, view_fits = _markers_from_views(
+            views,
+            np.asarray(gammas, np.float64).reshape(-1),
+            np.asarray(target, np.float64),
+            rig0,
+            detection,
+        )
+    general = intrinsics == "general"
+    fit_axis, fit_axis_offset, fit_angle_offsets = fits
+    free_mask = (fit_axis, fit_axis_offset, general, fit_angle_offsets)
+    checked = _rig_problem(views, gammas, target, rig0, marker_ids, free_mask, general)
+    return checked, general, view_fits
+
+
+def _check_start(flags) -> None:
+    # The failure flags of the DLT start (None with rig0) as errors.
+    if flags is None:
+        return
+    coplanar, degenerate, axis_found = (np.asarray(f) for f in flags)
+    for i in np.nonzero(coplanar)[0]:
+        raise ValueError(
+            f"marker_sets[{i}]: the 3D points are coplanar (or collinear); the DLT start "
+            "needs non-coplanar points"
+        )
+    for i in np.nonzero(degenerate)[0]:
+        raise ValueError(
+            f"marker_sets[{i}]: degenerate configuration, the DLT system has more than one solution"
+        )
+    if not axis_found:
+        raise ValueError("gammas: need at least two views at different stage angles")
+
+
+_setup_jit = eqx.filter_jit(_setup)
+
+
+def rig_problem(
+    views: Sequence[Shaped[ArrayLike, "..."]],
+    gammas: Float[ArrayLike, " V"],
+    target: Float[ArrayLike, "N 3"],
+    rig0: StageRig | None = None,
+    *,
+    marker_ids: Sequence[Int[ArrayLike, " _"]] | None = None,
+    intrinsics: Literal["square", "general"] = "square",
+    fit_axis: bool = True,
+    fit_axis_offset: bool = True,
+    fit_angle_offsets: bool = True,
+    detection: MarkerDetection | None = None,
+) -> tuple[RigProblem, Float[Array, " p"]]:
+    """The least-squares problem that `calibrate_rig` solves, at its start, for one's own
+    solver: minimise `rig_residuals(q, problem)` over `q` from `q0`, e.g.
+    `optimistix.least_squares(rig_residuals, rig_solver(1e-4, 1e-4), q0, problem)`, then
+    read the fit with `problem.rig(q)` and `problem.angle_offsets(q)`.
+
+    The arguments are `calibrate_rig`'s (same checks, same start: `rig0`, or the per-view
+    DLT estimates without it). The parameters `q` are the free ones, whitened at the start
+    (the Jacobian there is orthonormal: one unit of `q` moves the residuals by about one
+    pixel), so `q0 = 0`.
+
+    **Returns:** `(problem, q0)`: a `RigProblem` and `(p,)` zeros.
+    """
+    (X, x, w, g, _, _, _, start, free), general, _ = _checked_inputs(
+        views,
+        gammas,
+        target,
+        rig0,
+        marker_ids,
+        intrinsics,
+        (fit_axis, fit_axis_offset, fit_angle_offsets),
+        detection,
+    )
+    problem, q0, _, flags = _setup_jit(X, x, w, g, start, free, general)
+    _check_start(flags)
+    return problem, q0
+
+
 def calibrate_rig(
     views: Sequence[Shaped[ArrayLike, "..."]],
     gammas: Float[ArrayLike, " V"],
@@ -715,22 +847,15 @@ def calibrate_rig(
 
     **Returns:** a `RigCalibration` (with `view_fits` for images).
     """
-    if intrinsics not in ("square", "general"):
-        raise ValueError(f"intrinsics: expected 'square' or 'general', got {intrinsics!r}")
-    view_fits = None
-    if len(views) and all(_is_image(v) for v in views):
-        detection = MarkerDetection() if detection is None else detection
-        views, marker_ids, view_fits = _markers_from_views(
-            views,
-            np.asarray(gammas, np.float64).reshape(-1),
-            np.asarray(target, np.float64),
-            rig0,
-            detection,
-        )
-    general = intrinsics == "general"
-    free_mask = (fit_axis, fit_axis_offset, general, fit_angle_offsets)
-    X, x, w, g, flat, view, marker, start, free = _rig_problem(
-        views, gammas, target, rig0, marker_ids, free_mask, general
+    (X, x, w, g, flat, view, marker, start, free), general, view_fits = _checked_inputs(
+        views,
+        gammas,
+        target,
+        rig0,
+        marker_ids,
+        intrinsics,
+        (fit_axis, fit_axis_offset, fit_angle_offsets),
+        detection,
     )
     double = x.dtype == np.float64
     tol = 1e-4 if double else 1e-3
@@ -738,20 +863,7 @@ def calibrate_rig(
         [tol if rtol is None else rtol, tol if atol is None else atol, max_rms], x.dtype
     )
     fit, flags = _calibrate(X, x, w, g, flat, view, marker, start, free, general, tols, max_steps)
-    if flags is not None:
-        coplanar, degenerate, axis_found = (np.asarray(f) for f in flags)
-        for i in np.nonzero(coplanar)[0]:
-            raise ValueError(
-                f"marker_sets[{i}]: the 3D points are coplanar (or collinear); the DLT start "
-                "needs non-coplanar points"
-            )
-        for i in np.nonzero(degenerate)[0]:
-            raise ValueError(
-                f"marker_sets[{i}]: degenerate configuration, the DLT system has more than "
-                "one solution"
-            )
-        if not axis_found:
-            raise ValueError("gammas: need at least two views at different stage angles")
+    _check_start(flags)
     if view_fits is not None:
         fit = eqx.tree_at(lambda f: f.view_fits, fit, view_fits, is_leaf=lambda v: v is None)
     return fit
