@@ -1,7 +1,9 @@
 """Multi-view consistency (d0, d1) against a NumPy brute force on twin-rig cameras."""
 
 import itertools
+import logging
 
+import jax
 import numpy as np
 import pytest
 from jaxtyping import TypeCheckError
@@ -127,20 +129,26 @@ def test_padding_does_not_change_the_answer():
     assert not padded[:, xs.shape[1] :].any()
 
 
-def test_pad_detections_and_one_compilation_per_shape():
+def compilations(caplog):
+    return sum("Compiling" in r.getMessage() for r in caplog.records)
+
+
+def test_pad_detections_and_one_compilation_per_shape(caplog):
     centers, valid = active.pad_detections(
         [np.zeros((2, 2)), np.ones((0, 2)), np.ones((3, 2))], n=5
     )
     assert centers.shape == (3, 5, 2) and np.asarray(valid).sum() == 5
     Ps = cameras((0.0, 25.0, 50.0))
-    fn = active._elimination._consistency
     active.multiview_consistency(Ps, centers, valid)
-    before = fn._cached._cache_size()
     other, other_valid = active.pad_detections(
         [np.ones((1, 2)), np.ones((4, 2)), np.ones((2, 2))], n=5
     )
-    active.multiview_consistency(Ps, other, other_valid, eps0=3.0)
-    assert fn._cached._cache_size() == before
+    caplog.set_level(logging.WARNING, logger="jax")
+    with jax.log_compiles():
+        active.multiview_consistency(Ps, other, other_valid, eps0=3.0)
+        assert compilations(caplog) == 0  # new detections and tolerance: no compilation
+        active.multiview_consistency(Ps[:2], other[:2], other_valid[:2])
+        assert compilations(caplog) > 0  # the counter sees compilations (two views)
     with pytest.raises(ValueError, match="n: a view has 3 detections"):
         active.pad_detections([np.zeros((3, 2))], n=2)
 

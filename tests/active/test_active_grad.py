@@ -19,7 +19,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from xrayjax import active, geometry as g, sim
-from xrayjax.active import _elimination
 
 RTOL = 1e-5
 H = 1e-6
@@ -176,7 +175,7 @@ def test_pairwise_epipolar_distances_wrt_centres():
     Ps, xs = detections(np.deg2rad([0.0, 30.0]))
 
     def table(xs):
-        return _elimination._pair_distances(Ps[0], Ps[1], xs[0], xs[1])
+        return active.pairwise_epipolar_distances(Ps[0], Ps[1], xs[0], xs[1])
 
     assert np.all(np.asarray(table(xs)) > 0.1)
     J = jax.jit(jax.jacrev(table))(xs)
@@ -188,7 +187,7 @@ def test_triple_trifocal_distances_wrt_centres():
     Ps, xs = detections(np.deg2rad([0.0, 30.0, 60.0]))
 
     def table(xs):
-        return _elimination._triple_distances(Ps[0], Ps[1], Ps[2], xs[0], xs[1], xs[2])
+        return active.triple_trifocal_distances(Ps[0], Ps[1], Ps[2], xs[0], xs[1], xs[2])
 
     assert np.all(np.asarray(table(xs)) > 0.1)
     J = jax.jit(jax.jacrev(table))(xs)

@@ -4,6 +4,7 @@ policy with our tie rule, the discount ablation against closed forms, discount 1
 ablation figure."""
 
 import collections
+import logging
 
 import matplotlib
 
@@ -17,7 +18,6 @@ import pytest
 from jaxtyping import TypeCheckError
 
 from xrayjax import active, plot
-from xrayjax.active import _paper
 
 STATES = ("DE1", "D1", "DE2", "D2", "ND", "GP")
 # The stage angle of each group (D1 = 120 ... D2 = 240) and our angle of ND (120: Table 2's
@@ -79,7 +79,7 @@ def closed_form_next_state(eta: float) -> list[str]:
 
 
 def test_edges_are_table1_nonzeros():
-    assert _paper.PAPER_STATES == STATES
+    assert active.PAPER_STATES == STATES
     table = active.PAPER_TABLE1
     assert table.shape == (6, 6) and not table.flags.writeable
     nonzero = {(STATES[i], STATES[j]) for i, j in zip(*np.nonzero(table), strict=True)}
@@ -228,11 +228,15 @@ def test_discount_one_policy_cycles():
         active.paper_route(q, "DE1")
 
 
-def test_discount_ablation_no_retrace_and_errors():
+def test_discount_ablation_no_retrace_and_errors(caplog):
     active.discount_ablation(jnp.asarray([0.2, 0.4, 0.6]))
-    before = _paper._ablation._cache_size()
-    active.discount_ablation(jnp.asarray([0.3, 0.5, 0.7]))
-    assert _paper._ablation._cache_size() == before
+    others, longer = jnp.asarray([0.3, 0.5, 0.7]), jnp.asarray([0.3, 0.5, 0.7, 0.9])
+    caplog.set_level(logging.WARNING, logger="jax")
+    with jax.log_compiles():
+        active.discount_ablation(others)  # new discounts: no compilation
+        assert not [r for r in caplog.records if "Compiling" in r.getMessage()]
+        active.discount_ablation(longer)
+        assert [r for r in caplog.records if "Compiling" in r.getMessage()]  # a new shape
     for bad in ([1.2], [-0.1], []):
         with pytest.raises(ValueError, match="discounts"):
             active.discount_ablation(jnp.asarray(bad, jnp.zeros(()).dtype))

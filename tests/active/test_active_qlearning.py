@@ -2,6 +2,7 @@
 sampled Q-learning against value iteration, and error paths."""
 
 import itertools
+import logging
 
 import jax
 import jax.numpy as jnp
@@ -139,12 +140,21 @@ def test_q_learning_decaying_rate_converges():
         active.q_learning(jax.random.key(0), p, r, decay=2.0)
 
 
-def test_no_retrace_for_new_rewards():
+def compilations(caplog):
+    return sum("Compiling" in r.getMessage() for r in caplog.records)
+
+
+def test_no_retrace_for_new_rewards(caplog):
     p, r = random_mdp(0)
     active.value_iteration(p, r, 0.8)
-    before = active._qlearning._value_iteration._cached._cache_size()
-    active.value_iteration(p, 2 * r, 0.5)
-    assert active._qlearning._value_iteration._cached._cache_size() == before
+    doubled = 2 * r
+    other_p, other_r = random_mdp(1, s=4)
+    caplog.set_level(logging.WARNING, logger="jax")
+    with jax.log_compiles():
+        active.value_iteration(p, doubled, 0.5)  # new rewards and discount: no compilation
+        assert compilations(caplog) == 0
+        active.value_iteration(other_p, other_r, 0.5)
+        assert compilations(caplog) > 0  # the counter sees compilations (a new shape)
 
 
 def test_max_iterations_reports_not_converged():

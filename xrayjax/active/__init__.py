@@ -13,6 +13,8 @@ from ._elimination import (
     Consistency as Consistency,
     multiview_consistency as multiview_consistency,
     pad_detections as pad_detections,
+    pairwise_epipolar_distances as pairwise_epipolar_distances,
+    triple_trifocal_distances as triple_trifocal_distances,
 )
 from ._inspection import (
     STRATEGIES as STRATEGIES,

@@ -37,15 +37,49 @@ class Consistency(eqx.Module):
     keep: Bool[Array, "v n"]
 
 
-def _pair_distances(P_i: Array, P_j: Array, xs_i: Array, xs_j: Array) -> Array:
-    """`(N, N)` max of the two one-sided epipolar distances (eq. 5) between xs_i and xs_j."""
+def pairwise_epipolar_distances(
+    P_i: Float[ArrayLike, "3 4"],
+    P_j: Float[ArrayLike, "3 4"],
+    xs_i: Float[ArrayLike, "ni 2"],
+    xs_j: Float[ArrayLike, "nj 2"],
+) -> Float[Array, "ni nj"]:
+    """The d0 table of `multiview_consistency` for views i and j: `D[a, b]` is the larger of
+    the two one-sided epipolar distances (eq. 5) between `xs_i[a]` and `xs_j[b]`, from
+    `xs_j[b]` to the epipolar line of `xs_i[a]` and back. Jittable and differentiable.
+
+    **Arguments:**
+
+    - `P_i`, `P_j`: `(3, 4)` projection matrices of the two views.
+    - `xs_i`: `(Ni, 2)` detection centres in view i; `xs_j`: `(Nj, 2)` in view j (pixels).
+
+    **Returns:** `(Ni, Nj)` distances in pixels.
+    """
     F = xg.fundamental_from_projections(P_i, P_j)
     forward = xg.epipolar_distance_matrix(F, xs_i, xs_j)
     backward = xg.epipolar_distance_matrix(F.T, xs_j, xs_i).T
     return jnp.maximum(forward, backward)
 
 
-def _triple_distances(P_i, P_j, P_k, xs_i, xs_j, xs_k) -> Array:
+def triple_trifocal_distances(
+    P_i: Float[ArrayLike, "3 4"],
+    P_j: Float[ArrayLike, "3 4"],
+    P_k: Float[ArrayLike, "3 4"],
+    xs_i: Float[ArrayLike, "ni 2"],
+    xs_j: Float[ArrayLike, "nj 2"],
+    xs_k: Float[ArrayLike, "nk 2"],
+) -> Float[Array, "ni nj nk"]:
+    """The d1 table of `multiview_consistency` for views (i, j, k): `D[a, b, c]` is the
+    distance (eq. 6) from `xs_k[c]` to the point that the trifocal tensor of the three views
+    transfers from `(xs_i[a], xs_j[b])` (`inf` where the transfer is undefined). Jittable and
+    differentiable.
+
+    **Arguments:**
+
+    - `P_i`, `P_j`, `P_k`: `(3, 4)` projection matrices of the three views.
+    - `xs_i`, `xs_j`, `xs_k`: `(Ni, 2)`, `(Nj, 2)`, `(Nk, 2)` detection centres (pixels).
+
+    **Returns:** `(Ni, Nj, Nk)` distances in pixels.
+    """
     T = xg.trifocal_from_projections(P_i, P_j, P_k)
     return xg.trifocal_distance_tensor(T, xs_i, xs_j, xs_k)
 
@@ -69,14 +103,18 @@ def _consistency(Ps, xs, valid, eps0, eps1, sizes, relative) -> Consistency:
         for p, (i, j) in enumerate(pairs):
             lookup[i, j] = p
         ii, jj = (np.array([p[m] for p in pairs]) for m in range(2))
-        d0 = jax.vmap(_pair_distances)(Ps[ii], Ps[jj], safe[ii], safe[jj])  # (pairs, N, N)
+        d0 = jax.vmap(pairwise_epipolar_distances)(
+            Ps[ii], Ps[jj], safe[ii], safe[jj]
+        )  # (pairs, N, N)
         tol0 = eps0 + relative * 0.5 * (sizes[ii][:, :, None] + sizes[jj][:, None, :])
         ok = (d0 < tol0) & valid[ii][:, :, None] & valid[jj][:, None, :]
         epi = _scatter_any(jnp.any(ok, axis=2), jnp.asarray(ii), v)
     if v >= 3:
         triples = list(itertools.combinations(range(v), 3))
         ti, tj, tk = (np.array([t[m] for t in triples]) for m in range(3))
-        d1 = jax.vmap(_triple_distances)(Ps[ti], Ps[tj], Ps[tk], safe[ti], safe[tj], safe[tk])
+        d1 = jax.vmap(triple_trifocal_distances)(
+            Ps[ti], Ps[tj], Ps[tk], safe[ti], safe[tj], safe[tk]
+        )
         mean3 = (
             sizes[ti][:, :, None, None] + sizes[tj][:, None, :, None] + sizes[tk][:, None, None, :]
         ) / 3
