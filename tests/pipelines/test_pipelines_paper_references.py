@@ -11,6 +11,7 @@ from jaxtyping import TypeCheckError
 from xrayjax import pipelines, sim
 from xrayjax.active import PAPER_GAMMA_DEG, paper_state_of_gamma
 from xrayjax.detection import (
+    AISMModel,
     TrainConfig,
     crop_around,
     estimate_pose,
@@ -122,20 +123,20 @@ def test_each_reference_holds_the_descriptors_of_its_render(model, references):
 
 def test_renders_without_keypoints_are_skipped(model, monkeypatch):
     """Renders on which the model finds no keypoint are left out and listed."""
-    from xrayjax.pipelines import _paper_references as module
-
     calls = []
+    sift = AISMModel.sift
 
-    def every_other(image, mask=None, **kwargs):
-        f = reference_features(image, mask, **kwargs)
+    def none_on_the_first_and_third(self, image, mask=None):
+        # the renders are searched in the order of paper_poses: gamma 120, 180, 240
+        f = sift(self, image, mask)
         calls.append(f.n_keypoints)
-        return f.select(np.zeros(f.n_keypoints, bool)) if len(calls) % 2 else f
+        return f.select(np.zeros(f.n_keypoints, bool)) if len(calls) in (1, 3) else f
 
-    monkeypatch.setattr(module, "reference_features", every_other)
+    monkeypatch.setattr(AISMModel, "sift", none_on_the_first_and_third)
     refs = pipelines.paper_reference_poses(
         "razor_blade", RIG, model, 0.7, alphas=(180.0,), betas=(0.0,), gammas=GAMMAS
     )
-    assert len(calls) == 3 and len(refs) == 1
+    assert len(calls) >= 3 and all(n > 0 for n in calls) and len(refs) == 1
     np.testing.assert_allclose(np.degrees(np.asarray(refs.angles)), [[180.0, 0.0, 180.0]])
     assert refs.states == ("GP",)
     assert pipelines.paper_poses_skipped(refs, (180.0,), (0.0,), GAMMAS) == (
@@ -143,11 +144,11 @@ def test_renders_without_keypoints_are_skipped(model, monkeypatch):
         (180.0, 0.0, 240.0),
     )
 
-    def none(image, mask=None, **kwargs):
-        f = reference_features(image, mask, **kwargs)
+    def none(self, image, mask=None):
+        f = sift(self, image, mask)
         return f.select(np.zeros(f.n_keypoints, bool))
 
-    monkeypatch.setattr(module, "reference_features", none)
+    monkeypatch.setattr(AISMModel, "sift", none)
     with pytest.raises(ValueError, match="kind: no render of the razor_blade has a keypoint"):
         pipelines.paper_reference_poses(
             "razor_blade", RIG, model, 0.7, alphas=(180.0,), betas=(0.0,), gammas=(180.0,)
