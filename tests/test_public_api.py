@@ -1,22 +1,19 @@
 """Tests, benchmarks, paper_repro scripts and notebooks use xrayjax as its users do: through
 the names each package's `__init__.py` re-exports, never a private module (`_rig`) or a
-private name (`_residuals`), nor a private attribute of a package (`active._paper`).
+private name (`_residuals`), nor a private attribute of what they import from xrayjax
+(`active._paper`, `cast_votes._cache_size`).
 
 The check reads the source text: imports `from xrayjax... import ...` (also parenthesised
 over several lines), `import xrayjax...`, dotted paths `xrayjax.pkg._mod` anywhere (strings
-for `monkeypatch` included), and attributes `pkg._name` of the packages a file imports.
+for `monkeypatch` included), and attributes `name._attr` of the names a file imports from
+xrayjax.
 """
 
 import pathlib
 import re
 
-import xrayjax
-
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SCANNED = ("tests/**/*.py", "benchmarks/**/*.py", "paper_repro/**/*.py", "notebooks/*.py")
-PACKAGES = frozenset(
-    p.name for p in pathlib.Path(xrayjax.__file__).parent.iterdir() if (p / "__init__.py").is_file()
-)
 
 PRIVATE = re.compile(r"_(?!_)\w*")  # `_rig`, not `__version__`
 DOTTED = re.compile(r"\bxrayjax(?:\.\w+)*\._(?!_)\w*")
@@ -40,19 +37,19 @@ def _names(clause: str) -> list[tuple[str, str]]:
 def private_uses(source: str) -> list[tuple[int, str]]:
     """`(line, text)` of every use of a private xrayjax module or name in `source`."""
     hits = [(m.start(), m.group(0)) for m in DOTTED.finditer(source)]
-    packages = set()  # names bound to xrayjax packages
+    imported = set()  # names bound to what the file imports from xrayjax
     for m in FROM_IMPORT.finditer(source):
         module = m.group(1)
         for name, bound in _names(m.group(2)):
             if PRIVATE.fullmatch(name):
                 hits.append((m.start(), f"from {module} import {name}"))
-            elif module == "xrayjax" and name in PACKAGES:
-                packages.add(bound)
+            elif not name.startswith("__"):
+                imported.add(bound)
     for m in IMPORT.finditer(source):
         for name, bound in _names(m.group(1)):
             if name.startswith("xrayjax.") and bound != name:
-                packages.add(bound)
-    for name in packages:
+                imported.add(bound)
+    for name in imported:
         for m in re.finditer(rf"(?<![\w.]){re.escape(name)}\._(?!_)\w*", source):
             hits.append((m.start(), m.group(0)))
     return sorted({(source.count("\n", 0, start) + 1, text) for start, text in hits})
@@ -70,9 +67,11 @@ import xrayjax.sim._render as render
 import xrayjax.active as act
 from xrayjax import active, geometry as g
 from xrayjax import __version__
+from xrayjax.detection import cast_votes, detect as run
 monkeypatch.setattr("xrayjax.pipelines._twin.render", None)
 active._qlearning._value_iteration
 g._epipolar.x, act._loop, xrayjax.__file__, active.PAPER_STATES, self._cache
+cast_votes._cache_size(), run.__wrapped__, __version__._x, fig._suptitle
 """
     found = [text for _, text in private_uses(source)]
     assert found == [
@@ -84,6 +83,7 @@ g._epipolar.x, act._loop, xrayjax.__file__, active.PAPER_STATES, self._cache
         "active._qlearning",
         "act._loop",
         "g._epipolar",
+        "cast_votes._cache_size",
     ]
 
 

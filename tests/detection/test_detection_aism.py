@@ -2,8 +2,10 @@
 
 import dataclasses
 import json
+import logging
 
 import cv2
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -464,15 +466,21 @@ def test_negatives_down_weight_background_words():
     np.testing.assert_array_equal(np.asarray(plain.codebook), np.asarray(weighted.codebook))
 
 
-def test_detect_jit_entry_points_reused(trained):
+def test_detect_jit_entry_points_reused(trained, caplog):
     model, crop, box = trained
     scene, _ = paste(crop, box, (420, 520), (150, 120))
     detect(model, scene, DetectConfig(threshold=0.5))
-    before = cast_votes._cache_size()
     scene2, _ = paste(crop, box, (420, 520), (100, 60))
-    detect(model, scene2, DetectConfig(threshold=0.5))
+    caplog.set_level(logging.WARNING, logger="jax")
+    with jax.log_compiles():
+        detect(model, scene2, DetectConfig(threshold=0.5))
+    voting = [
+        r
+        for r in caplog.records
+        if r.getMessage().startswith(f"Compiling jit({cast_votes.__name__})")
+    ]
     # Padding to power-of-two buckets: a similar image does not recompile the voting.
-    assert cast_votes._cache_size() <= before + 1
+    assert len(voting) <= 1
 
 
 def _overlaps(a, b, merge_iou):
