@@ -82,12 +82,6 @@ def log(message: str) -> None:
     print(f"[{time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
 
 
-def paper_policy() -> dict[str, list[float]]:
-    """Per state, the rotations of the learned Table 1 in decreasing Q order (Table 2 first)."""
-    ranked = active.paper_rotations_ranked(active.paper_q())
-    return {s: [float(r) for r, _ in moves] for s, moves in ranked.items()}
-
-
 def bags_of(split: str, kind: str, n_bags: int, n_free: int):
     seeds = SPLITS[split]
     return [(seeds[kind] + i, kind) for i in range(n_bags)] + [
@@ -162,22 +156,10 @@ class Sequences:
         return seq
 
 
-def method(label, strategy, validate, settings) -> pipelines.Method:
-    s = settings["G" if validate else "plain"]
-    loop = active.PaperLoopConfig(
-        strategy=strategy,
-        validate=validate,
-        threshold=float(s["score_threshold"]),
-        eps0=float(settings["G"]["eps0"]),
-        eps1=float(settings["G"]["eps1"]),
-    )
-    return pipelines.Method(label, loop, settings["G"]["center"], float(s["pose_max_distance"]))
-
-
 def evaluate(seqs, settings, policy, rows=ROWS, thetas=pipelines.THETAS, boot=0):
     out = {}
     for label, strategy, validate in rows:
-        m = method(label, strategy, validate, settings)
+        m = pipelines.method_from_settings(label, strategy, validate, settings)
         r = pipelines.replay(seqs, m, policy, progress=False)
         o = pipelines.outcomes(seqs, r)
         out[label] = {
@@ -338,7 +320,7 @@ def run_kind(kind, args, report, recipe):
         seqs.append(source.get(seed, threat))
         log(f"{kind}: bag {seed} ({threat or 'no threat'}) recorded, {time.time() - t0:.0f} s")
     detect_s = float(np.mean([s.seconds_per_view for s in seqs]))
-    policy = paper_policy()
+    policy = pipelines.paper_policy()
     entry = {
         "bags": [b for b, _ in bags],
         "n_views": args.views,

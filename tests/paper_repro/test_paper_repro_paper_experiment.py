@@ -42,7 +42,7 @@ def test_choose_separates_true_detections_from_false_alarms(paper_experiment):
     free = pipelines.RecordedSequence(
         "f", POSITIONS, PS, None, None, tuple(view([far], [1.0], ["GP"]) for _ in range(N))
     )
-    settings, grid = paper_experiment.choose([threat, free], paper_experiment.paper_policy(), True)
+    settings, grid = paper_experiment.choose([threat, free], pipelines.paper_policy(), True)
     t = settings["plain"]["score_threshold"]
     assert 1.0 < t <= 5.0
     assert grid["best_plain"]["f1_all"] == pytest.approx(1.0)
@@ -53,8 +53,8 @@ def test_choose_separates_true_detections_from_false_alarms(paper_experiment):
     assert 1.0 < settings["G"]["score_threshold"] <= 5.0
 
 
-def test_paper_policy_is_table2_first(paper_experiment):
-    policy = paper_experiment.paper_policy()
+def test_paper_policy_is_table2_first():
+    policy = pipelines.paper_policy()
     assert {s: r[0] for s, r in policy.items()} == {
         "DE1": -30.0,
         "D1": 60.0,

@@ -197,3 +197,35 @@ def test_recipe_round_trip_and_errors(tmp_path):
     bad.write_text("x = = 1")
     with pytest.raises(ValueError, match="not valid TOML"):
         pipelines.load_recipe(bad)
+
+
+def test_method_from_settings_takes_each_row_its_own_settings():
+    settings = {
+        "plain": {"score_threshold": 2.0, "pose_max_distance": 0.5},
+        "G": {
+            "score_threshold": 1.0,
+            "pose_max_distance": 0.7,
+            "eps0": 12.0,
+            "eps1": 30.0,
+            "center": "keypoints",
+        },
+    }
+    plain = pipelines.method_from_settings("Q-active", "q", False, settings)
+    g = pipelines.method_from_settings("R-active + G", "random", True, settings)
+    assert (plain.loop.threshold, plain.max_distance, plain.loop.validate) == (2.0, 0.5, False)
+    assert (g.loop.threshold, g.max_distance, g.loop.validate) == (1.0, 0.7, True)
+    assert (g.loop.eps0, g.loop.eps1, g.center, g.loop.strategy) == (
+        12.0,
+        30.0,
+        "keypoints",
+        "random",
+    )
+    with pytest.raises(ValueError, match="center"):
+        pipelines.method_from_settings(
+            "x", "q", True, {**settings, "G": {**settings["G"], "center": "x"}}
+        )
+
+
+def test_paper_policy_ranks_table2_first():
+    policy = pipelines.paper_policy()
+    assert {s: r[0] for s, r in policy.items()} == active.PAPER_TABLE2

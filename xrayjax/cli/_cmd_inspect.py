@@ -183,20 +183,6 @@ def _settings(recipe: dict, threat: str) -> dict:
     return out
 
 
-def _method(label: str, strategy: str, validate: bool, settings: dict):
-    from xrayjax import active, pipelines
-
-    s = settings["G" if validate else "plain"]
-    loop = active.PaperLoopConfig(
-        strategy=strategy,
-        validate=validate,
-        threshold=float(s["score_threshold"]),
-        eps0=float(settings["G"]["eps0"]),
-        eps1=float(settings["G"]["eps1"]),
-    )
-    return pipelines.Method(label, loop, settings["G"]["center"], float(s["pose_max_distance"]))
-
-
 def _detect_config(threat: str, table: dict | None):
     import dataclasses
 
@@ -389,7 +375,7 @@ def run(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from xrayjax import active, pipelines
+    from xrayjax import pipelines
     from xrayjax.detection import load
 
     folder = pathlib.Path(args.sequence)
@@ -430,7 +416,7 @@ def run(args: argparse.Namespace) -> int:
         settings = _settings(recipe, args.threat)
         detect_config = _detect_config(args.threat, settings["detect"])
         methods = {
-            label: _method(label, s, g, settings)
+            label: pipelines.method_from_settings(label, s, g, settings)
             for label, s, g in _rows(args.strategy, args.validate)
         }
     except (FileNotFoundError, ValueError, TypeError) as error:
@@ -484,8 +470,7 @@ def run(args: argparse.Namespace) -> int:
     reference_s = time.perf_counter() - t0
     source = pipelines.record_series(series, model, references, detect_config)
 
-    ranked = active.paper_rotations_ranked(active.paper_q())
-    policy = {s: [float(r) for r, _ in moves] for s, moves in ranked.items()}
+    policy = pipelines.paper_policy()
     index_of = {k: i for i, k in enumerate(numbers)}
     starts = [list(range(len(series)))] if args.start == "all" else [[index_of[args.start]]]
     results = {}

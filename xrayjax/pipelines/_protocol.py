@@ -10,7 +10,13 @@ from collections.abc import Mapping, Sequence
 import jax
 import numpy as np
 
-from xrayjax.active import PaperInspection, PaperLoopConfig, paper_inspect
+from xrayjax.active import (
+    PaperInspection,
+    PaperLoopConfig,
+    paper_inspect,
+    paper_q,
+    paper_rotations_ranked,
+)
 from xrayjax.evaluation import iou
 
 from ._sequences import CENTERS, RecordedSequence
@@ -35,6 +41,30 @@ class Method:
             raise ValueError(f"center: expected one of {CENTERS}, got {self.center!r}")
         if not self.max_distance >= 0:
             raise ValueError(f"max_distance: expected a distance >= 0, got {self.max_distance}")
+
+
+def paper_policy() -> dict[str, list[float]]:
+    """Per state, the stage rotations of the recomputed Table 1 in decreasing Q order (Table
+    2's first, then the fallbacks for a position already seen), as `paper_inspect` takes them."""
+    ranked = paper_rotations_ranked(paper_q())
+    return {s: [float(r) for r, _ in moves] for s, moves in ranked.items()}
+
+
+def method_from_settings(
+    label: str, strategy: str, validate: bool, settings: Mapping[str, Mapping]
+) -> Method:
+    """A `Method` from a recipe's per-threat settings: `settings["plain"]` (score_threshold,
+    pose_max_distance) for the rows without G, `settings["G"]` (the same and eps0, eps1,
+    center) for the rows with G (e.g. recipes/twin-paper-protocol.toml)."""
+    s = settings["G" if validate else "plain"]
+    loop = PaperLoopConfig(
+        strategy=strategy,
+        validate=validate,
+        threshold=float(s["score_threshold"]),
+        eps0=float(settings["G"]["eps0"]),
+        eps1=float(settings["G"]["eps1"]),
+    )
+    return Method(label, loop, settings["G"]["center"], float(s["pose_max_distance"]))
 
 
 @dataclasses.dataclass(frozen=True)
