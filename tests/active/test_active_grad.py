@@ -17,6 +17,7 @@ rtol = 1e-5; the closed forms are met to 1e-9.
 import jax
 import jax.numpy as jnp
 import numpy as np
+from finite_differences import assert_derivative, central_jacobian
 
 from xrayjax import active, geometry as g, sim
 
@@ -24,27 +25,6 @@ RTOL = 1e-5
 H = 1e-6
 TOL = 1e-13
 DISCOUNT = 0.8
-
-
-def central_jacobian(f, x, h=H):
-    """`d f / d x` by central differences, shape `f(x).shape + x.shape`."""
-    x = np.asarray(x, dtype=np.float64)
-    columns = []
-    for i in range(x.size):
-        e = np.zeros(x.size)
-        e[i] = h
-        e = e.reshape(x.shape)
-        up, down = f(jnp.asarray(x + e)), f(jnp.asarray(x - e))
-        columns.append((np.asarray(up) - np.asarray(down)) / (2 * h))
-    out = np.stack(columns, axis=-1)
-    return out.reshape(out.shape[:-1] + x.shape)
-
-
-def assert_derivative(J, fd, rtol=RTOL):
-    J, fd = np.asarray(J), np.asarray(fd)
-    assert J.shape == fd.shape
-    assert np.all(np.isfinite(J))
-    np.testing.assert_allclose(J, fd, rtol=rtol, atol=1e-7 * np.abs(fd).max())
 
 
 def random_mdp(seed=0, states=4, actions=3):

@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
+from finite_differences import assert_derivative, central_jacobian
 from jax.flatten_util import ravel_pytree
 
 from xrayjax import geometry as g
@@ -40,32 +41,9 @@ from xrayjax.calibration import (
 RTOL = 1e-5
 
 
-def central_jacobian(f, x, h):
-    """`d f / d x` by central differences, shape `f(x).shape + x.shape`; `h` a scalar or one
-    step per entry of `x`."""
-    x = np.asarray(x, dtype=np.float64)
-    steps = np.broadcast_to(np.asarray(h, dtype=np.float64), x.shape)
-    columns = []
-    for i in range(x.size):
-        e = np.zeros(x.size)
-        e[i] = steps.flat[i]
-        e = e.reshape(x.shape)
-        up, down = f(jnp.asarray(x + e)), f(jnp.asarray(x - e))
-        columns.append((np.asarray(up) - np.asarray(down)) / (2 * steps.flat[i]))
-    out = np.stack(columns, axis=-1)
-    return out.reshape(out.shape[:-1] + x.shape)
-
-
 def steps_for(x):
     """h = 1e-6 for values of unit scale, 1e-6 |x| for larger ones."""
     return 1e-6 * np.maximum(np.abs(np.asarray(x)), 1.0)
-
-
-def assert_derivative(J, fd, rtol=RTOL):
-    J, fd = np.asarray(J), np.asarray(fd)
-    assert J.shape == fd.shape
-    assert np.all(np.isfinite(J))
-    np.testing.assert_allclose(J, fd, rtol=rtol, atol=1e-7 * np.abs(fd).max())
 
 
 # --- one projection matrix: the chart of refine_projection -------------------------------

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from finite_differences import assert_derivative, central_jacobian
 from scenes_geometry import project_np, random_points, random_views
 
 from xrayjax import geometry as g
@@ -38,32 +39,9 @@ def stage_projection(gamma):
     return g.projection_matrix(K, R, jnp.asarray(T0))
 
 
-def central_jacobian(f, x, h=H):
-    """`d f / d x` by central differences, shape `f(x).shape + x.shape`; `h` a scalar or
-    one step per entry of `x`."""
-    x = np.asarray(x, dtype=np.float64)
-    steps = np.broadcast_to(np.asarray(h, dtype=np.float64), x.shape)
-    columns = []
-    for i in range(x.size):
-        e = np.zeros(x.size)
-        e[i] = steps.flat[i]
-        e = e.reshape(x.shape)
-        up, down = f(jnp.asarray(x + e)), f(jnp.asarray(x - e))
-        columns.append((np.asarray(up) - np.asarray(down)) / (2 * steps.flat[i]))
-    out = np.stack(columns, axis=-1)
-    return out.reshape(out.shape[:-1] + x.shape)
-
-
 def relative_steps(P, rel=1e-7):
     P = np.abs(np.asarray(P))
     return rel * np.maximum(P, 1e-3 * P.max(axis=-1, keepdims=True))
-
-
-def assert_derivative(J, fd, rtol=RTOL):
-    J, fd = np.asarray(J), np.asarray(fd)
-    assert J.shape == fd.shape
-    assert np.all(np.isfinite(J))
-    np.testing.assert_allclose(J, fd, rtol=rtol, atol=1e-7 * np.abs(fd).max())
 
 
 @pytest.fixture

@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from finite_differences import assert_derivative, central_jacobian
 
 from xrayjax import sim
 
@@ -46,27 +47,6 @@ def summary(L):
     return jnp.stack([jnp.sum(L * u) / mass, jnp.sum(L * v) / mass, mass])
 
 
-def central_difference(f, x, h=H):
-    """`d f / d x` by central differences, shape `f(x).shape + x.shape`."""
-    x = np.asarray(x, dtype=np.float64)
-    columns = []
-    for i in range(x.size):
-        e = np.zeros(x.size)
-        e[i] = h
-        e = e.reshape(x.shape)
-        up, down = f(jnp.asarray(x + e)), f(jnp.asarray(x - e))
-        columns.append((np.asarray(up) - np.asarray(down)) / (2 * h))
-    out = np.stack(columns, axis=-1)
-    return out.reshape(out.shape[:-1] + x.shape)
-
-
-def assert_derivative(J, fd, rtol=RTOL):
-    J, fd = np.asarray(J), np.asarray(fd)
-    assert J.shape == fd.shape
-    assert np.all(np.isfinite(J))
-    np.testing.assert_allclose(J, fd, rtol=rtol, atol=1e-7 * np.abs(fd).max())
-
-
 def test_scene_is_two_single_member_groups():
     assert [group.center.shape[0] for group in scene().groups] == [1, 1]
 
@@ -77,7 +57,7 @@ def test_line_integrals_wrt_stage_angle(edge_mm):
     f = jax.jit(lambda gamma: summary(sim.line_integrals(sc, RIG, gamma, edge_mm=edge_mm)))
     gamma = np.asarray(GAMMA)
     J = jax.jit(jax.jacrev(f))(gamma)  # reverse mode: the three rows by jax.grad
-    fd = central_difference(f, gamma)
+    fd = central_jacobian(f, gamma)
     assert_derivative(J, fd)
     assert abs(float(fd[0])) > 1.0  # the centre of mass moves: a real test
 
@@ -97,7 +77,7 @@ def test_line_integrals_wrt_object_pose():
     pose = np.stack([np.concatenate([gr.center, gr.angles]) for gr in sc.groups])  # (2, 2, 3)
     f = jax.jit(f)
     J = jax.jit(jax.jacfwd(f))(pose)
-    fd = central_difference(f, pose)
+    fd = central_jacobian(f, pose)
     assert_derivative(J, fd)
     assert np.abs(fd[:, 1, 1]).max() > 1e-3  # the box's orientation matters
 
@@ -109,7 +89,7 @@ def test_render_wrt_stage_angle():
     f = jax.jit(lambda gamma: jnp.sum(sim.render(sc, RIG, gamma, edge_mm=0.5)[window]))
     gamma = np.asarray(GAMMA)
     grad = jax.jit(jax.grad(f))(gamma)
-    fd = central_difference(f, gamma)
+    fd = central_jacobian(f, gamma)
     assert_derivative(grad, fd)
     assert abs(float(fd)) > 1.0
 
@@ -126,7 +106,7 @@ def test_threat_box_wrt_stage_angle_and_threat_pose():
     assert 0 < box[0] < box[2] < cols - 1 and 0 < box[1] < box[3] < rows - 1
     of_gamma = lambda gamma: sim.threat_box(sc, RIG, gamma)  # noqa: E731
     gamma = np.asarray(GAMMA)
-    assert_derivative(jax.jit(jax.jacfwd(of_gamma))(gamma), central_difference(of_gamma, gamma))
+    assert_derivative(jax.jit(jax.jacfwd(of_gamma))(gamma), central_jacobian(of_gamma, gamma))
 
     def of_pose(pose):
         posed = eqx.tree_at(
@@ -135,4 +115,4 @@ def test_threat_box_wrt_stage_angle_and_threat_pose():
         return sim.threat_box(posed, RIG, GAMMA)
 
     pose = np.concatenate([sc.threat.center[0], sc.threat.angles[0]])
-    assert_derivative(jax.jit(jax.jacrev(of_pose))(pose), central_difference(of_pose, pose))
+    assert_derivative(jax.jit(jax.jacrev(of_pose))(pose), central_jacobian(of_pose, pose))
