@@ -33,3 +33,8 @@ def paper_experiment():
 @pytest.fixture(scope="module")
 def active_twin():
     return _load("active_twin")
+
+
+@pytest.fixture(scope="module")
+def pose_confusion():
+    return _load("pose_confusion")

@@ -2,29 +2,13 @@
 confusion matrix and accuracies of its summary (against a brute-force count), and its bags'
 seeds (disjoint from every other script's)."""
 
-import importlib.util
 import itertools
 import math
-import pathlib
 
 import numpy as np
 import pytest
 
 from xrayjax import active, pipelines
-
-PAPER_REPRO = pathlib.Path(__file__).resolve().parents[2] / "paper_repro"
-
-
-def _load(name):
-    spec = importlib.util.spec_from_file_location(f"{name}_under_test", PAPER_REPRO / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-@pytest.fixture(scope="module")
-def pose_confusion():
-    return _load("pose_confusion")
 
 
 def _view(true, nearest, distance, iou):
