@@ -1,29 +1,63 @@
-"""`xrayjax demo`: an active-vision inspection of a twin bag."""
+"""`xrayjax demo`: the paper's active inspection (Fig. 2) of a digital-twin bag."""
 
 import argparse
+import math
+
+from ._args import float_at_least, int_at_least
 
 NAME = "demo"
-HELP = "inspect a digital-twin bag with the active-vision loop (Q-learning, multi-view validation)"
+HELP = (
+    "inspect a digital-twin bag with the paper's active-vision loop (Q-learned next best "
+    "view, epipolar and trifocal false-alarm elimination)"
+)
+
+_STRATEGIES = ("q", "random", "single")
+
+
+def _angle(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite angle in degrees, got {text!r}")
+    return value
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threat", default="handgun", choices=("handgun", "razor_blade", "none"))
-    parser.add_argument("--seed", type=int, default=2101, help="bag seed (default 2101)")
+    parser.add_argument(
+        "--seed", type=int_at_least(0), default=2101, help="bag seed, >= 0 (default 2101)"
+    )
     parser.add_argument(
         "--start",
-        type=float,
+        type=_angle,
         default=None,
-        help="first stage angle, degrees (default: drawn from the seed)",
+        help="first stage angle, degrees (the nearest recorded position; default: drawn from "
+        "the seed)",
     )
-    parser.add_argument("--strategy", default="q", choices=("q", "random", "single"))
     parser.add_argument(
-        "--no-validate", action="store_true", help="skip the multi-view false-alarm elimination"
+        "--strategy",
+        default="q",
+        choices=_STRATEGIES,
+        help="q: the next best view of the paper's Table 1 (default); random: a random "
+        "rotation of Table 2; single: one view",
     )
-    parser.add_argument("--max-views", type=int, default=5)
+    parser.add_argument(
+        "--no-validate",
+        action="store_true",
+        help="skip the epipolar and trifocal false-alarm elimination (G)",
+    )
+    parser.add_argument(
+        "--step",
+        type=float_at_least(0.0, strict=True, maximum=90.0),
+        default=2.0,
+        help="degrees between the stage positions (default 2: the paper's 180 views)",
+    )
     parser.add_argument(
         "--quick",
         action="store_true",
-        help="a smaller detector (fewer training renders and codebook entries)",
+        help="a smaller detector and 10 reference poses instead of 100 (for a first look)",
     )
     parser.add_argument(
         "--recipe",
@@ -31,33 +65,63 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the twin detector's recipe, a name or a TOML path (default twin-<threat>)",
     )
     parser.add_argument(
+        "--protocol",
+        default="twin-paper-protocol",
+        help="the recipe of the loop's settings per threat (score threshold, pose distance "
+        "cut, eps0, eps1, centre; default twin-paper-protocol)",
+    )
+    parser.add_argument(
         "--retrain",
         action="store_true",
-        help="train the detector even when the model cache ($XRAYJAX_CACHE/models, by "
-        "default ~/.cache/xrayjax/models) holds it",
+        help="train the detector and render the reference poses even when the model cache "
+        "($XRAYJAX_CACHE/models, by default ~/.cache/xrayjax/models) holds them",
     )
     parser.add_argument("--out", default="xrayjax_demo.png", help="figure of the inspection (PNG)")
 
 
+def _recipe_error(flag: str, error: Exception) -> SystemExit:
+    message = str(error).removeprefix("recipe: ").removeprefix("recipe ")
+    message = message.removeprefix("protocol: ")
+    return SystemExit(f"--{flag}: {message}")
+
+
 def run(args: argparse.Namespace) -> int:
+    import pathlib
     import sys
 
     kind = "handgun" if args.threat == "none" else args.threat
-    if args.max_views < 1:
-        raise SystemExit("--max-views: expected >= 1")
+    n_views = round(360.0 / args.step)
+    if abs(n_views * args.step - 360.0) > 1e-6:
+        raise SystemExit(f"--step: expected a divisor of 360 degrees, got {args.step:g}")
+    out = pathlib.Path(args.out)
+    if not out.parent.is_dir():
+        raise SystemExit(f"--out: the folder {str(out.parent)!r} does not exist")
+    if out.suffix.lower() != ".png":
+        raise SystemExit(f"--out: expected a .png file, got {args.out!r}")
+
+    from xrayjax import active, pipelines
+
+    try:
+        pipelines.twin_recipe(kind, args.quick, args.recipe)
+    except (FileNotFoundError, ValueError) as error:
+        raise _recipe_error("recipe", error) from None
+    try:
+        settings = pipelines.load_recipe(args.protocol)
+        if kind not in settings:
+            raise ValueError(f"{settings['path']} has no [{kind}] settings")
+        pipelines.method_from_settings(kind, "q", True, settings[kind])
+    except (FileNotFoundError, ValueError, KeyError, TypeError) as error:
+        raise _recipe_error("protocol", error) from None
+
     print(
         f"xrayjax demo: the {kind} twin system{' (quick detector)' if args.quick else ''}; "
-        "a first run trains its detector, later runs read it from the model cache",
+        "a first run trains its detector and renders its reference poses, later runs read "
+        "them from the model cache",
         file=sys.stderr,
         flush=True,
     )
-
     import jax
     import numpy as np
-
-    from xrayjax import active, pipelines, sim
-    from xrayjax.evaluation import iou
-    from xrayjax.plot import plot_inspection
 
     # Compiled renderer and detector kernels kept beside the models: a later demo skips
     # most of XLA's compilation (unless the caller chose a compilation cache of its own).
@@ -67,45 +131,78 @@ def run(args: argparse.Namespace) -> int:
         )
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
 
-    try:
-        pipelines.twin_recipe(kind, args.quick, args.recipe)
-    except (FileNotFoundError, ValueError) as error:
-        message = str(error).removeprefix("recipe: ").removeprefix("recipe ")
-        raise SystemExit(f"--recipe: {message}") from None
-    system = pipelines.twin_system(
-        kind, quick=args.quick, verbose=True, recipe=args.recipe, retrain=args.retrain
+    from xrayjax.evaluation import iou
+    from xrayjax.plot import inspection_views_figure
+
+    system = pipelines.paper_twin_system(
+        kind,
+        quick=args.quick,
+        verbose=True,
+        recipe=args.recipe,
+        protocol=args.protocol,
+        retrain=args.retrain,
     )
-    print(f"Q matrix (percent of its largest entry; rows: states, columns: rotations), {kind}:")
-    print(system.diagram.table(system.q))
-    policy = system.diagram.policy(system.q)
-    print("next best view: " + ", ".join(f"{s} -> {a:+g} deg" for s, a in policy.items()))
+    q = np.asarray(active.paper_q())
+    states = active.PAPER_STATES
+    print("Q matrix of the paper's state graph (Table 1, recomputed by value iteration):")
+    print("| s \\ s' | " + " | ".join(states) + " |")
+    print("|---" * (len(states) + 1) + "|")
+    for i, s in enumerate(states):
+        cells = [f"{v:.0f}" if v > 0 else "-" for v in q[i]]
+        print(f"| {s} | " + " | ".join(cells) + " |")
+    policy = active.paper_policy(q)
+    print(
+        "next best view (Table 2): "
+        + ", ".join(f"{s} -> {t} ({a:+g} deg)" for s, (t, a) in policy.items())
+    )
 
     threat = None if args.threat == "none" else kind
-    bag = sim.make_bag(jax.random.key(args.seed), threat=threat, textures="procedural")
+    bag = pipelines.LiveTwinBag(system, args.seed, threat, n_views, args.step, verbose=True)
     rng = np.random.default_rng(args.seed)
-    start = float(rng.choice(np.arange(0.0, 360.0, 10.0))) if args.start is None else args.start
-    config = active.InspectionConfig(
-        strategy=args.strategy, validate=not args.no_validate, max_views=args.max_views
-    )
+    if args.start is None:
+        start = int(rng.integers(len(bag)))
+    else:
+        delta = (bag.positions_deg - args.start % 360.0 + 180.0) % 360.0 - 180.0
+        start = int(np.argmin(np.abs(delta)))
+    method = system.method(args.strategy, validate=not args.no_validate)
     print(
-        f"inspecting bag {args.seed} ({threat or 'no threat'}) from {start:g} deg, "
-        f"strategy {args.strategy}"
+        f"inspecting bag {args.seed} ({threat or 'no threat'}) from position {start} "
+        f"({bag.positions_deg[start]:g} deg): {method.label}, score threshold "
+        f"{method.loop.threshold:g}, settings of {pathlib.Path(system.protocol).name}"
     )
-    views = pipelines.BagViews(system, bag, args.seed, verbose=True)
-    result, images, truths = pipelines.inspect_bag(system, views, start, config, rng)
+    result = bag.inspect(start, method, rng)
     print(result.summary())
+    truth = None
     if threat is not None:
-        v = result.final_view
-        if v is None:
+        seen = {s.index for s in result.steps}
+        truth = [bag.truth(i) if i in seen else None for i in range(len(bag))]
+        if result.final_step is None:
             print("ground truth: the threat was missed")
         else:
-            overlap = max(float(iou(b, truths[v])) for b in result.final_boxes)
+            step = result.steps[result.final_step]
+            overlap = float(iou(result.final_box, truth[step.index]))
+            verdict = "hit" if overlap > 0.3 else "false alarm"
             print(
-                f"ground truth: best overlap a_o = {overlap:.2f} in view {v + 1} ({'hit' if overlap > 0.3 else 'false alarm'} at a_o > 0.3)"
+                f"ground truth: a_o = {overlap:.2f} in step {result.final_step + 1} "
+                f"({verdict} at a_o > 0.3); true pose state {bag.true_state(step.index)}"
             )
     elif result.threat:
         print("ground truth: the bag holds no threat (false alarm)")
-    fig = plot_inspection(result, images, truths, title=f"bag {args.seed}, {args.strategy}")
-    fig.savefig(args.out, dpi=110)
-    print(f"figure: {args.out}")
+    else:
+        print("ground truth: the bag holds no threat")
+    import matplotlib.pyplot as plt
+
+    fig = inspection_views_figure(
+        bag.image,
+        result,
+        bag.P,
+        truth=truth,
+        title=f"bag {args.seed}, {method.label}: "
+        f"{'threat found' if result.threat else 'no threat found'} (stop: {result.stop})",
+    )
+    part = out.with_name(f".{out.name}.part.png")
+    fig.savefig(part, dpi=110)
+    plt.close(fig)
+    part.replace(out)
+    print(f"figure: {out}")
     return 0

@@ -14,6 +14,12 @@ from ._paper_references import (
     paper_reference_poses as paper_reference_poses,
     paper_view_state as paper_view_state,
 )
+from ._paper_twin import (
+    QUICK_REFERENCE_GRID as QUICK_REFERENCE_GRID,
+    LiveTwinBag as LiveTwinBag,
+    PaperTwinSystem as PaperTwinSystem,
+    paper_twin_system as paper_twin_system,
+)
 from ._protocol import (
     THETAS as THETAS,
     Method as Method,
@@ -42,6 +48,7 @@ from ._sequences import (
     attenuation_center as attenuation_center,
     detection_centers as detection_centers,
     record_sequence as record_sequence,
+    record_view as record_view,
 )
 from ._series import Series as Series, read_series as read_series, record_series as record_series
 from ._twin import (

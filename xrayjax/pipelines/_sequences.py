@@ -166,6 +166,33 @@ class RecordedSequence:
             )
 
 
+def record_view(
+    image: Any,
+    detect: Callable[[Any], Detections],
+    pose: Callable[[Detections, int], tuple[str, float]],
+    max_candidates: int = 5,
+) -> ViewRecord:
+    """Detect in one view and estimate each candidate's pose state (the work
+    `record_sequence` does per view; arguments as there)."""
+    if max_candidates < 1:
+        raise ValueError(f"max_candidates: expected >= 1, got {max_candidates}")
+    d = detect(image)
+    k = min(int(np.asarray(d.boxes).shape[0]), max_candidates)
+    states, dists = [], []
+    for j in range(k):
+        s, dist = pose(d, j)
+        states.append(str(s))
+        dists.append(float(dist))
+    centers = {c: v[:k] for c, v in detection_centers(d, image).items()}
+    return ViewRecord(
+        np.asarray(d.boxes, float).reshape(-1, 4)[:k],
+        np.asarray(d.scores, float).reshape(-1)[:k],
+        tuple(states),
+        np.asarray(dists, float),
+        centers,
+    )
+
+
 def record_sequence(
     name: str,
     images: Sequence[Any] | Callable[[int], Any],
@@ -216,24 +243,8 @@ def record_sequence(
     for i in tqdm(range(n), desc=f"detecting {name}", unit="view", disable=not progress):
         image = get(i)
         t0 = time.perf_counter()
-        d = detect(image)
-        k = min(int(np.asarray(d.boxes).shape[0]), max_candidates)
-        states, dists = [], []
-        for j in range(k):
-            s, dist = pose(d, j)
-            states.append(str(s))
-            dists.append(float(dist))
-        centers = {c: v[:k] for c, v in detection_centers(d, image).items()}
+        views.append(record_view(image, detect, pose, max_candidates))
         spent += time.perf_counter() - t0
-        views.append(
-            ViewRecord(
-                np.asarray(d.boxes, float).reshape(-1, 4)[:k],
-                np.asarray(d.scores, float).reshape(-1)[:k],
-                tuple(states),
-                np.asarray(dists, float),
-                centers,
-            )
-        )
     return RecordedSequence(
         name,
         positions,
