@@ -12,6 +12,7 @@ from ._ground_truth import read_ground_truth
 from ._images import IMAGE_SUFFIXES, read_image
 from ._rig import manipulator_poses, read_hyperbolic_parameters, read_manipulator_positions
 from ._root import default_gdxray_root
+from ._series_writer import SERIES_INCOMPLETE
 
 if TYPE_CHECKING:
     from xrayjax.geometry import HyperbolicModel
@@ -33,6 +34,11 @@ def _listing(names: list, what: str) -> str:
     shown = ", ".join(str(n) for n in names[:_LISTED])
     more = f", ... ({len(names)} in all)" if len(names) > _LISTED else ""
     return f"{what}: {shown}{more}"
+
+
+class IncompleteSeriesError(ValueError):
+    """A series folder marked incomplete (`SERIES_INCOMPLETE`): its writer was interrupted
+    or failed before its last file."""
 
 
 def _subfolders(folder: pathlib.Path) -> list[str]:
@@ -107,21 +113,34 @@ class GDXray:
 
         **Raises:**
 
-        `FileNotFoundError` listing the series present when `series` is missing.
+        `FileNotFoundError` listing the series present when `series` is missing;
+        `IncompleteSeriesError` (a `ValueError`) when the folder is marked incomplete
+        (`SERIES_INCOMPLETE`, left by an interrupted `xrayjax simulate`): every access to
+        a series goes through here, so no part of such a series is ever read.
         """
         if not series or "/" in series or "\\" in series or series.startswith("."):
             raise ValueError(f"series must be a series name such as 'B0009', got {series!r}")
         group = GROUP_OF_LETTER.get(series[0].upper())
         if group is not None and (self._root / group / series).is_dir():
-            return self._root / group / series
+            return self._complete(self._root / group / series)
         for other in self.groups():
             if (self._root / other / series).is_dir():
-                return self._root / other / series
+                return self._complete(self._root / other / series)
         if group is not None and (self._root / group).is_dir():
             present = _listing(self.series(group), f"series in {group}")
         else:
             present = _listing(self.groups(), "groups")
         raise FileNotFoundError(f"series {series!r} not found in {self._root}; {present}")
+
+    @staticmethod
+    def _complete(folder: pathlib.Path) -> pathlib.Path:
+        if (folder / SERIES_INCOMPLETE).exists():
+            raise IncompleteSeriesError(
+                f"series folder {folder} is incomplete (it holds {SERIES_INCOMPLETE}: its "
+                "writer, e.g. `xrayjax simulate`, was interrupted or failed before the last "
+                "file); write it again with `xrayjax simulate ... --overwrite`, or delete it"
+            )
+        return folder
 
     # Images -----------------------------------------------------------------------------
 

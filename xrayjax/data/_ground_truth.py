@@ -10,6 +10,8 @@ import numpy as np
 from jaxtyping import Float
 from numpy.typing import ArrayLike
 
+from ._atomic import write_text
+
 _SEPARATORS = re.compile(r"[,;\s]+")
 _COMMENT_PREFIXES = ("#", "%")
 
@@ -126,7 +128,7 @@ def write_ground_truth(
 
     **Arguments:**
 
-    - `path`: the text file to write (overwritten).
+    - `path`: the text file to write (replaced atomically: `atomic_write`).
     - `boxes_per_image`: mapping from positive image number `k` to an array `(n, 4)` of boxes
       `(x1, y1, x2, y2)`, 0-based pixels, finite, `x1 <= x2`, `y1 <= y2`.
 
@@ -151,4 +153,4 @@ def write_ground_truth(
             values = (x1, x2, y1, y2)
             rows.append(f"{int(k)} " + " ".join(repr(float(v)) for v in values))
     text = "\n".join(rows) + ("\n" if rows else "")
-    pathlib.Path(path).write_text(text, encoding="utf-8")
+    write_text(path, text)
