@@ -1,5 +1,6 @@
 """AISM training: codebook, occurrences, negative down-weighting; save and load."""
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -465,7 +466,14 @@ def with_operating_point(model: AISMModel, point: OperatingPoint | None) -> AISM
 
 def save(path: str | os.PathLike, model: AISMModel) -> None:
     """Write `model` to an `.npz` file: its arrays plus a JSON header (format name and
-    version, `TrainConfig`, object size, the operating point or null)."""
+    version, `TrainConfig`, object size, the operating point or null).
+
+    The file is written atomically (`xrayjax.data.atomic_write`): an existing file at
+    `path` keeps its content until the new one is complete, and a failed or interrupted
+    write leaves no partial file.
+    """
+    from xrayjax.data import atomic_write
+
     point = model.operating_point
     meta = {
         "format": FORMAT_NAME,
@@ -476,26 +484,40 @@ def save(path: str | os.PathLike, model: AISMModel) -> None:
         "operating_point": None if point is None else point.to_json(),
     }
     arrays = {name: np.asarray(getattr(model, name)) for name in _ARRAYS}
-    with open(path, "wb") as fh:
+    with atomic_write(path) as fh:
         np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
 
 
+@contextlib.contextmanager
 def _open(path: pathlib.Path):
+    """The open `.npz` archive of a model file (closed on exit), or a clear error."""
     if not path.is_file():
         raise FileNotFoundError(f"model file {str(path)!r} does not exist")
-    try:
-        return np.load(path, allow_pickle=False)
-    except Exception as err:  # noqa: BLE001
-        raise ValueError(f"{str(path)!r} is not an .npz model file ({err})") from err
+    with open(path, "rb") as fh:
+        magic = fh.read(4)
+        if magic != b"PK\x03\x04":  # an .npz is a zip archive
+            what = "an empty file" if not magic else "not a zip archive"
+            raise ValueError(f"{str(path)!r} is not an .npz model file ({what})")
+        fh.seek(0)
+        try:
+            data = np.load(fh, allow_pickle=False)
+        except Exception as err:  # noqa: BLE001 - any damage: say which file
+            raise ValueError(f"{str(path)!r} is not an .npz model file ({err})") from err
+        with data:
+            yield data
 
 
 def _header(path: pathlib.Path, data) -> dict[str, Any]:
     if "meta" not in data.files:
         raise ValueError(f"{str(path)!r} is not an xrayjax AISM model (no 'meta' header)")
-    meta = json.loads(str(data["meta"]))
-    if meta.get("format") != FORMAT_NAME:
+    try:
+        meta = json.loads(str(data["meta"]))
+    except (ValueError, OSError) as err:
+        raise ValueError(f"{str(path)!r}: its header is not readable ({err})") from err
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
         raise ValueError(
-            f"{str(path)!r} is not an xrayjax AISM model (format {meta.get('format')!r})"
+            f"{str(path)!r} is not an xrayjax AISM model (format "
+            f"{meta.get('format') if isinstance(meta, dict) else meta!r})"
         )
     return meta
 
@@ -511,7 +533,8 @@ def model_header(path: str | os.PathLike) -> dict[str, Any]:
 
 def load(path: str | os.PathLike) -> AISMModel:
     """Read a model written by `save`; a clear error for a missing file, a file that is
-    not an xrayjax AISM model, or one of a format version this xrayjax does not read.
+    not an xrayjax AISM model, one of a format version this xrayjax does not read, or one
+    whose arrays are damaged (not finite, inconsistent shapes or counts).
 
     Version 3 (this one) stores the operating point; a version-2 file (the same arrays,
     no operating point) loads with `operating_point=None`.
@@ -531,12 +554,35 @@ def load(path: str | os.PathLike) -> AISMModel:
         missing = [n for n in _ARRAYS if n not in data.files]
         if missing:
             raise ValueError(f"{str(path)!r} lacks the arrays {missing}")
-        arrays = {n: data[n] for n in _ARRAYS}
+        try:
+            arrays = {n: data[n] for n in _ARRAYS}
+        except Exception as err:  # noqa: BLE001 - a damaged (e.g. cut short) archive
+            raise ValueError(f"{str(path)!r}: its arrays are not readable ({err})") from err
     point = meta.get("operating_point") if version >= 3 else None
     try:
         point = None if point is None else OperatingPoint.from_json(point)
     except (TypeError, ValueError) as err:
         raise ValueError(f"{str(path)!r}: its operating point is not readable ({err})") from err
+    try:
+        config = TrainConfig.from_json(meta["config"])
+        object_size, n_views = float(meta["object_size"]), int(meta["n_views"])
+    except (KeyError, TypeError, ValueError) as err:
+        raise ValueError(f"{str(path)!r}: its header is not readable ({err!r})") from err
+    if not (np.isfinite(object_size) and object_size > 0) or n_views < 1:
+        raise ValueError(
+            f"{str(path)!r}: expected a finite object size > 0 and at least one view, got "
+            f"object_size {object_size}, n_views {n_views}"
+        )
+    for name, values in arrays.items():
+        kind = np.asarray(values).dtype.kind
+        if kind not in "fiu":
+            raise ValueError(f"{str(path)!r}: array {name!r} is not numeric ({values.dtype})")
+        if kind == "f" and not np.all(np.isfinite(values)):
+            bad = int(np.size(values) - np.count_nonzero(np.isfinite(values)))
+            raise ValueError(
+                f"{str(path)!r}: array {name!r} holds {bad} non-finite value(s) (NaN or "
+                "inf): the model is damaged; retrain it with `xrayjax train`"
+            )
     dtype = jnp.result_type(float)
     k = arrays["codebook"].shape[0]
     if (
@@ -553,6 +599,9 @@ def load(path: str | os.PathLike) -> AISMModel:
         or arrays["occurrence_outlines"].min(initial=0) < 0
         or arrays["occurrence_outlines"].max(initial=0) >= arrays["outlines"].shape[0]
         or arrays["occurrence_counts"].shape != (k,)
+        or arrays["occurrence_counts"].min(initial=0) < 0
+        or arrays["occurrence_counts"].max(initial=0) > arrays["occurrence_scales"].shape[1]
+        or np.any(arrays["occurrence_scales"] <= 0)
     ):
         raise ValueError(f"{str(path)!r}: inconsistent array shapes in the model file")
     return AISMModel(
@@ -565,8 +614,8 @@ def load(path: str | os.PathLike) -> AISMModel:
         occurrence_outlines=jnp.asarray(arrays["occurrence_outlines"]).astype(int),
         outlines=jnp.asarray(arrays["outlines"], dtype),
         occurrence_counts=jnp.asarray(arrays["occurrence_counts"]).astype(int),
-        object_size=float(meta["object_size"]),
-        n_views=int(meta["n_views"]),
-        config=TrainConfig.from_json(meta["config"]),
+        object_size=object_size,
+        n_views=n_views,
+        config=config,
         operating_point=point,
     )
