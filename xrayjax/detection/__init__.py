@@ -14,11 +14,17 @@ from ._config import (
 )
 from ._detect import (
     Detections as Detections,
+    HoughVotes as HoughVotes,
     Joined as Joined,
     detect as detect,
+    hough_votes as hough_votes,
     join_detections as join_detections,
     match_codebook as match_codebook,
+    mode_boxes as mode_boxes,
+    select_detections as select_detections,
     select_modes as select_modes,
+    vote_modes as vote_modes,
+    working_features as working_features,
 )
 from ._features import Features as Features, sift as sift
 from ._image import (

@@ -15,7 +15,15 @@ from ._features import Features
 from ._image import to_gray8, working_image
 from ._kmeans import squared_distances
 from ._model import AISMModel, turned_extent
-from ._voting import Votes, cast_votes, dominant_box, keypoint_box, mean_shift, strongest_bins
+from ._voting import (
+    Modes,
+    Votes,
+    cast_votes,
+    dominant_box,
+    keypoint_box,
+    mean_shift,
+    strongest_bins,
+)
 
 
 class Detections(NamedTuple):
@@ -226,26 +234,242 @@ def _empty(features: Features, dtype) -> Detections:
     return Detections(np.zeros((0, 4)), np.zeros(0), np.zeros(0), (), votes, features, np.zeros(0))
 
 
-def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) -> Detections:
-    """Detect the model's object in an image (the AISM's voting and mode search).
+class HoughVotes(NamedTuple):
+    """The votes of one image in the working image's pixels (`hough_votes`), V of them.
 
-    1. The image is brought to the working pixel scale (`config.max_side`, then
-       `config.upscale`) and its SIFT features are computed with the model's settings.
-    2. Each keypoint matches every codebook entry within `config.match_distance` (weight
-       1 / |matches|); each match casts one vote per occurrence of its entry (`cast_votes`,
-       vmapped over the matches): object centre, relative scale, box, weight
-       `w_entry / (|matches| |occurrences|)`, and with `config.rotation_voting` the
-       object's in-plane rotation (from the keypoint's orientation).
-    3. Mean-shift in (x, y, log s), or (x, y, log s, phi) with rotation-aware voting,
-       with a scale-adaptive kernel (`mean_shift`) from the strongest histogram bins finds
-       the modes; a mode's score is its summed vote weight and its box the weighted mean
-       of the boxes its votes imply (of those of the dominant aspect, `dominant_box`, when
-       `config.aspect_bandwidth` is set).
-    4. Modes with fewer than `config.min_support` distinct supporting keypoints are
-       dropped, the overlapping candidates left merged (the stronger kept), and scores
-       below `config.threshold` dropped; with `config.keypoint_box_weight` > 0 each kept box is
-       moved towards the extent of its supporting keypoints (`keypoint_box`); boxes are
-       mapped back to the image's own pixels.
+    - `points`: `(V, 3)` the object centre (x, y) and log s each vote implies.
+    - `angles`: `(V,)` the object's in-plane rotation phi (0 without rotation voting).
+    - `boxes`: `(V, 4)` the object box each vote implies; `weights`: `(V,)` > 0.
+    - `keypoint`: `(V,)` the test keypoint that cast it; `outline`: `(V,)` the training
+      outline of its occurrence.
+    - `rotation`: whether the votes carry phi (`DetectConfig.rotation_voting`).
+    """
+
+    points: np.ndarray
+    angles: np.ndarray
+    boxes: np.ndarray
+    weights: np.ndarray
+    keypoint: np.ndarray
+    outline: np.ndarray
+    rotation: bool
+
+    @property
+    def space(self) -> np.ndarray:
+        """`(V, 3)` or `(V, 4)`: the voting space mean-shift searches, (x, y, log s[, phi])."""
+        if self.rotation:
+            return np.concatenate([self.points, self.angles[:, None]], axis=1)
+        return self.points
+
+
+def working_features(
+    model: AISMModel, gray: np.ndarray, config: DetectConfig
+) -> tuple[Features, float]:
+    """Step 1: the image (8-bit gray) at the working pixel scale (`config.max_side`, then
+    `config.upscale`) and its SIFT features with the model's settings, in working pixels.
+
+    **Returns:** `(features, factor)`, with working = `factor` x image pixels.
+    """
+    small, factor = working_image(gray, config.max_side, config.upscale, "config.upscale")
+    return model.sift(small), factor
+
+
+def hough_votes(model: AISMModel, features: Features, config: DetectConfig) -> HoughVotes:
+    """Step 2, the AISM's voting: each keypoint matches every codebook entry within
+    `config.match_distance` (weight 1 / |matches|, `match_codebook`); each match casts one
+    vote per occurrence of its entry (`cast_votes`, vmapped over the matches): object
+    centre, relative scale, box, weight `w_entry / (|matches| |occurrences|)`, and with
+    `config.rotation_voting` the object's in-plane rotation (from the keypoint's
+    orientation). Votes of zero weight or outside `config.scale_range` are left out."""
+    dtype = model.occurrence_boxes.dtype
+    rotation = bool(config.rotation_voting)
+    feat_idx, entries, match_w = match_codebook(model, features.descriptors, config)
+    m = feat_idx.shape[0]
+    if m == 0:
+        z = np.zeros(0)
+        return HoughVotes(
+            np.zeros((0, 3)), z, np.zeros((0, 4)), z, z.astype(np.int64), z.astype(int), rotation
+        )
+    mp = _bucket(m)
+    pad = lambda a, fill: np.concatenate([a, np.full(mp - m, fill, a.dtype)])  # noqa: E731
+    theta = None
+    if rotation:
+        theta = jnp.asarray(pad(features.orientations[feat_idx].astype(float), 0.0), dtype)
+    positions = np.zeros((mp, 2))
+    positions[:m] = features.positions[feat_idx]
+    points, boxes, weights, angles = cast_votes(
+        model,
+        jnp.asarray(positions, dtype),
+        jnp.asarray(pad(features.scales[feat_idx].astype(float), 1.0), dtype),
+        jnp.asarray(pad(entries.astype(np.int64), 0)).astype(int),
+        jnp.asarray(pad(match_w.astype(float), 0.0), dtype),
+        theta,
+    )
+    o = points.shape[1]
+    points = np.asarray(points).reshape(-1, 3)
+    boxes = np.asarray(boxes).reshape(-1, 4)
+    weights = np.asarray(weights).reshape(-1)
+    angles = np.asarray(angles).reshape(-1)
+    keypoint = np.repeat(pad(feat_idx.astype(np.int64), 0), o)
+    outline = np.asarray(model.occurrence_outlines)[pad(entries.astype(np.int64), 0)].reshape(-1)
+    lo, hi = np.log(config.scale_range[0]), np.log(config.scale_range[1])
+    keep = (weights > 0) & (points[:, 2] >= lo) & (points[:, 2] <= hi)
+    return HoughVotes(
+        points[keep],
+        angles[keep],
+        boxes[keep],
+        weights[keep],
+        keypoint[keep],
+        outline[keep],
+        rotation,
+    )
+
+
+def vote_modes(model: AISMModel, votes: HoughVotes, config: DetectConfig) -> Modes:
+    """Step 3: mean-shift in the voting space (x, y, log s[, phi]) with a scale-adaptive
+    kernel (`mean_shift`, radius `config.bandwidth` x the training object size) from the
+    `config.n_seeds` strongest histogram bins (`strongest_bins`). A mode's score is its
+    summed vote weight and its box the weighted mean of the boxes its votes imply.
+
+    **Returns:** `Modes` as NumPy arrays, one per start used (M <= `config.n_seeds`):
+    `points (M, 3|4)`, `scores (M,)`, `boxes (M, 4)`, `support (M, V)`.
+    """
+    dtype = model.occurrence_boxes.dtype
+    space, v = votes.space, votes.weights.shape[0]
+    radius = config.bandwidth * model.object_size
+    angle_radius = config.angle_bandwidth if votes.rotation else None
+    seeds = strongest_bins(
+        space, votes.weights, radius, config.scale_bandwidth, config.n_seeds, angle_radius
+    )
+    vp = _bucket(v, 1024)
+    pad = lambda a: np.concatenate([a, np.zeros((vp - v, *a.shape[1:]), a.dtype)])  # noqa: E731
+    starts = np.zeros((config.n_seeds, space.shape[1]))
+    starts[: seeds.shape[0]] = seeds
+    modes = mean_shift(
+        jnp.asarray(pad(space), dtype),
+        jnp.asarray(pad(votes.boxes), dtype),
+        jnp.asarray(pad(votes.weights), dtype),
+        jnp.asarray(starts, dtype),
+        jnp.asarray(radius, dtype),
+        jnp.asarray(config.scale_bandwidth, dtype),
+        iterations=config.iterations,
+        angle_radius=None if angle_radius is None else jnp.asarray(angle_radius, dtype),
+    )
+    n = seeds.shape[0]
+    return Modes(
+        points=np.asarray(modes.points)[:n],
+        scores=np.asarray(modes.scores)[:n],
+        boxes=np.array(modes.boxes)[:n],
+        support=np.asarray(modes.support)[:n, :v],
+    )
+
+
+def mode_boxes(
+    model: AISMModel, votes: HoughVotes, modes: Modes, config: DetectConfig
+) -> np.ndarray:
+    """Step 3, the boxes: with rotation voting and `config.mode_angle_boxes`, each mode's
+    box is the weighted mean of its votes' boxes with every outline turned by the mode's
+    phi; with `config.aspect_bandwidth`, the mean of the boxes of the dominant aspect among
+    its votes (`dominant_box`); otherwise `modes.boxes`.
+
+    **Returns:** `(M, 4)` boxes (a new array).
+    """
+    boxes = np.array(modes.boxes)
+    used = [i for i in range(boxes.shape[0]) if modes.scores[i] > 0]
+    if votes.rotation and config.mode_angle_boxes:
+        outlines = np.asarray(model.outlines)
+        for i in used:
+            sup = modes.support[i]
+            boxes[i] = _boxes_at_angle(
+                outlines,
+                votes.points[sup],
+                votes.outline[sup],
+                votes.weights[sup],
+                modes.points[i, 3],
+            )
+    if config.aspect_bandwidth is not None:
+        for i in used:
+            sup = modes.support[i]
+            boxes[i] = dominant_box(votes.boxes[sup], votes.weights[sup], config.aspect_bandwidth)
+    return boxes
+
+
+def select_detections(
+    votes: HoughVotes,
+    modes: Modes,
+    boxes: np.ndarray,
+    features: Features,
+    config: DetectConfig,
+) -> tuple[list[int], np.ndarray]:
+    """Step 4: modes with fewer than `config.min_support` distinct supporting keypoints are
+    dropped, the overlapping candidates left merged (the stronger kept) and scores below
+    `config.threshold` dropped (`select_modes`); with `config.keypoint_box_weight` > 0 each
+    kept box is moved towards the extent of its supporting keypoints (`keypoint_box`).
+
+    **Returns:** `(kept, boxes)`: the kept modes' indices, strongest first, and the `(M, 4)`
+    boxes with the kept ones moved (a new array).
+    """
+    n = modes.scores.shape[0]
+    # The distinct test keypoints behind a candidate, found once and only when a rule asks.
+    keypoints = functools.cache(lambda i: np.unique(votes.keypoint[modes.support[i]]))
+    supported = np.array(
+        [config.min_support == 1 or keypoints(i).size >= config.min_support for i in range(n)],
+        bool,
+    )
+    kept = select_modes(boxes, modes.scores, supported, config)
+    boxes = np.array(boxes)
+    if config.keypoint_box_weight > 0:
+        for i in kept:
+            kp = keypoints(i)
+            boxes[i] = keypoint_box(
+                boxes[i], features.positions[kp], features.scales[kp], config.keypoint_box_weight
+            )
+    return kept, boxes
+
+
+def _in_image(
+    shape: tuple[int, int],
+    factor: float,
+    features: Features,
+    votes: HoughVotes,
+    modes: Modes,
+    boxes: np.ndarray,
+    kept: list[int],
+    dtype,
+) -> Detections:
+    """Step 5: the kept modes as `Detections` in the image's own pixels."""
+    inv = 1.0 / factor
+    h, w = shape
+    out = np.clip(boxes[kept] * inv, 0, [w, h, w, h]) if kept else np.zeros((0, 4))
+    points = votes.points
+    votes_image = Votes(
+        jnp.asarray(np.concatenate([points[:, :2] * inv, points[:, 2:]], axis=1), dtype),
+        jnp.asarray(votes.boxes * inv, dtype),
+        jnp.asarray(votes.weights, dtype),
+        jnp.asarray(votes.keypoint).astype(int),
+        jnp.asarray(votes.angles, dtype),
+    )
+    return Detections(
+        boxes=out,
+        scores=modes.scores[kept],
+        scales=np.exp(modes.points[kept, 2]) if kept else np.zeros(0),
+        support=tuple(np.nonzero(modes.support[i])[0] for i in kept),
+        votes=votes_image,
+        features=features.transformed(inv),
+        angles=(modes.points[kept, 3] if votes.rotation else np.zeros(len(kept)))
+        if kept
+        else np.zeros(0),
+    )
+
+
+def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) -> Detections:
+    """Detect the model's object in an image: the AISM's voting and mode search, in five
+    steps.
+
+    1. `working_features`: the image at the working pixel scale and its SIFT features.
+    2. `hough_votes`: codebook matches, each casting one vote per occurrence (vmapped).
+    3. `vote_modes` and `mode_boxes`: mean-shift modes of the voting space and their boxes.
+    4. `select_detections`: support floor, merge, threshold, keypoint boxes.
+    5. the kept modes mapped back to the image's own pixels.
 
     **Arguments:**
 
@@ -259,127 +483,14 @@ def detect(model: AISMModel, image: Any, config: DetectConfig = DetectConfig()) 
     K = 0 when nothing passes (also for an image without keypoints).
     """
     gray = to_gray8(image)
-    small, factor = working_image(gray, config.max_side, config.upscale, "config.upscale")
-    feats = model.sift(small)
     dtype = model.occurrence_boxes.dtype
-    image_feats = feats.transformed(1.0 / factor)
-    if feats.n_keypoints == 0:
-        return _empty(image_feats, dtype)
-    feat_idx, entries, match_w = match_codebook(model, feats.descriptors, config)
-    m = feat_idx.shape[0]
-    if m == 0:
-        return _empty(image_feats, dtype)
-    mp = _bucket(m)
-    pos = np.zeros((mp, 2))
-    pos[:m] = feats.positions[feat_idx]
-    sc = np.ones(mp)
-    sc[:m] = feats.scales[feat_idx]
-    ent = np.zeros(mp, np.int64)
-    ent[:m] = entries
-    w = np.zeros(mp)
-    w[:m] = match_w
-    theta = None
-    if config.rotation_voting:
-        th = np.zeros(mp)
-        th[:m] = feats.orientations[feat_idx]
-        theta = jnp.asarray(th, dtype)
-    points, boxes, weights, angles = cast_votes(
-        model,
-        jnp.asarray(pos, dtype),
-        jnp.asarray(sc, dtype),
-        jnp.asarray(ent).astype(int),
-        jnp.asarray(w, dtype),
-        theta,
-    )
-    o = points.shape[1]
-    points = np.asarray(points).reshape(-1, 3)
-    boxes = np.asarray(boxes).reshape(-1, 4)
-    weights = np.asarray(weights).reshape(-1)
-    angles = np.asarray(angles).reshape(-1)
-    vote_feat = np.repeat(np.concatenate([feat_idx, np.zeros(mp - m, np.int64)]), o)
-    vote_outline = np.asarray(model.occurrence_outlines)[ent].reshape(-1)
-    lo, hi = np.log(config.scale_range[0]), np.log(config.scale_range[1])
-    keep = (weights > 0) & (points[:, 2] >= lo) & (points[:, 2] <= hi)
-    points, boxes, weights = points[keep], boxes[keep], weights[keep]
-    angles, vote_feat, vote_outline = angles[keep], vote_feat[keep], vote_outline[keep]
-    v = points.shape[0]
-    if v == 0:
-        return _empty(image_feats, dtype)
-    radius = config.bandwidth * model.object_size
-    space = np.concatenate([points, angles[:, None]], axis=1) if theta is not None else points
-    angle_radius = config.angle_bandwidth if theta is not None else None
-    seeds = strongest_bins(
-        space, weights, radius, config.scale_bandwidth, config.n_seeds, angle_radius
-    )
-    vp = _bucket(v, 1024)
-    pad = lambda a: np.concatenate([a, np.zeros((vp - v, *a.shape[1:]), a.dtype)])  # noqa: E731
-    ps, bs, ws = pad(space), pad(boxes), pad(weights)
-    sp = np.zeros((config.n_seeds, space.shape[1]))
-    sp[: seeds.shape[0]] = seeds
-    modes = mean_shift(
-        jnp.asarray(ps, dtype),
-        jnp.asarray(bs, dtype),
-        jnp.asarray(ws, dtype),
-        jnp.asarray(sp, dtype),
-        jnp.asarray(radius, dtype),
-        jnp.asarray(config.scale_bandwidth, dtype),
-        iterations=config.iterations,
-        angle_radius=None if angle_radius is None else jnp.asarray(angle_radius, dtype),
-    )
-    n_seeds = seeds.shape[0]
-    m_scores = np.asarray(modes.scores)[:n_seeds]
-    m_boxes = np.array(modes.boxes)[:n_seeds]
-    m_points = np.asarray(modes.points)[:n_seeds]
-    m_support = np.asarray(modes.support)[:n_seeds, :v]
-    if theta is not None and config.mode_angle_boxes:
-        outlines = np.asarray(model.outlines)
-        for i in range(n_seeds):
-            if m_scores[i] > 0:
-                sup = m_support[i]
-                m_boxes[i] = _boxes_at_angle(
-                    outlines, points[sup], vote_outline[sup], weights[sup], m_points[i, 3]
-                )
-    if config.aspect_bandwidth is not None:
-        for i in range(n_seeds):
-            if m_scores[i] > 0:
-                sup = m_support[i]
-                m_boxes[i] = dominant_box(boxes[sup], weights[sup], config.aspect_bandwidth)
-    # The distinct test keypoints behind a candidate, found once and only when a rule asks.
-    keypoints = functools.cache(lambda i: np.unique(vote_feat[m_support[i]]))
-    supported = np.array(
-        [
-            config.min_support == 1 or keypoints(i).size >= config.min_support
-            for i in range(n_seeds)
-        ],
-        bool,
-    )
-    keep = select_modes(m_boxes, m_scores, supported, config)
-    if config.keypoint_box_weight > 0:
-        for i in keep:
-            kp = keypoints(i)
-            m_boxes[i] = keypoint_box(
-                m_boxes[i], feats.positions[kp], feats.scales[kp], config.keypoint_box_weight
-            )
-    inv = 1.0 / factor
-    h, wd = gray.shape
-    out_boxes = m_boxes[keep] * inv if keep else np.zeros((0, 4))
-    if keep:
-        out_boxes = np.clip(out_boxes, 0, [wd, h, wd, h])
-    votes_img = Votes(
-        jnp.asarray(np.concatenate([points[:, :2] * inv, points[:, 2:]], axis=1), dtype),
-        jnp.asarray(boxes * inv, dtype),
-        jnp.asarray(weights, dtype),
-        jnp.asarray(vote_feat).astype(int),
-        jnp.asarray(angles, dtype),
-    )
-    return Detections(
-        boxes=out_boxes,
-        scores=m_scores[keep],
-        scales=np.exp(m_points[keep, 2]) if keep else np.zeros(0),
-        support=tuple(np.nonzero(m_support[i])[0] for i in keep),
-        votes=votes_img,
-        features=image_feats,
-        angles=(m_points[keep, 3] if theta is not None else np.zeros(len(keep)))
-        if keep
-        else np.zeros(0),
-    )
+    features, factor = working_features(model, gray, config)
+    if features.n_keypoints == 0:
+        return _empty(features.transformed(1.0 / factor), dtype)
+    votes = hough_votes(model, features, config)
+    if votes.weights.shape[0] == 0:
+        return _empty(features.transformed(1.0 / factor), dtype)
+    modes = vote_modes(model, votes, config)
+    boxes = mode_boxes(model, votes, modes, config)
+    kept, boxes = select_detections(votes, modes, boxes, features, config)
+    return _in_image(gray.shape, factor, features, votes, modes, boxes, kept, dtype)
