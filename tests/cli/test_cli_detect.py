@@ -7,6 +7,7 @@ is the model's SIFT setting and `detect --keypoint-box` moves boxes linearly tow
 supporting keypoints."""
 
 import json
+import re
 
 import cv2
 import numpy as np
@@ -142,10 +143,11 @@ def test_train_clutter_copies_over_the_scenes_background(tmp_path, capsys):
     # The flat crop gives 1 + 3 views; the box cut from the scene one (no flat background).
     assert load(plain).n_views == 2 and load(copied).n_views == 2 + 3
     assert load(copied).config.clutter_copies == 3
-    with pytest.raises(ValueError, match="--clutter-copies: .* no --scenes"):
-        main(
-            ["train", "--object", "thing", str(crops), "--out", str(plain), "--clutter-copies", "1"]
-        )
+    code = main(
+        ["train", "--object", "thing", str(crops), "--out", str(plain), "--clutter-copies", "1"]
+    )
+    assert code == 2
+    assert re.search("--clutter-copies: .* no --scenes", capsys.readouterr().err)
     train += ["--out", str(plain)]
     _rejects(capsys, train, "--clutter-copies", ("-1", "two"), "expected an integer >= 0")
 
@@ -169,8 +171,10 @@ def test_upscale_finds_a_small_object_trained_at_a_larger_size(tmp_path, capsys)
     assert len(out["boxes"]) >= 1
     assert float(iou(np.array(out["boxes"][0]), truth)) > 0.5
     assert max(out["boxes"][0]) <= 200  # in the scene's own pixels
-    _rejects(capsys, detect, "--upscale", ("0.5", "two", "nan"), "expected a number >= 1")
-    _rejects(capsys, train, "--object-size", ("0", "-3", "big"), "expected a number > 0")
+    _rejects(
+        capsys, detect, "--upscale", ("0.5", "two", "nan", "17"), "expected a number in [1, 16]"
+    )
+    _rejects(capsys, train, "--object-size", ("0", "-3", "big"), "expected a number in (0, 4096]")
 
 
 def test_contrast_threshold_and_keypoint_box(tmp_path, capsys):
@@ -207,4 +211,4 @@ def test_contrast_threshold_and_keypoint_box(tmp_path, capsys):
     bad = ("1.5", "-0.1", "nan", "half")
     _rejects(capsys, detect, "--keypoint-box", bad, "expected a number in [0, 1]")
     bad = ("0", "-0.02", "low")
-    _rejects(capsys, train, "--contrast-threshold", bad, "expected a number > 0")
+    _rejects(capsys, train, "--contrast-threshold", bad, "expected a number in (0, 1]")

@@ -4,6 +4,7 @@ flags uses it; flags override it; a model without one gets a note saying why and
 
 import dataclasses
 import json
+import re
 
 import cv2
 import numpy as np
@@ -201,23 +202,17 @@ def test_train_errors(files, capsys, monkeypatch):
         (["--object", "thing", *neg], "--false-alarms-per-image: needed with --negatives"),
         (["--object", "thing", *neg, "--threshold", "2"], "--threshold: the thresholds are"),
     ]
+    cases += [
+        (["--recipe", "nothing"], "--recipe: no recipe named 'nothing'"),
+        (
+            ["--object", "t", "--negatives", str(tmp / "no.png"), "--false-alarms-per-image", "1"],
+            "--negatives: .* does not exist",
+        ),
+    ]
     for extra, message in cases:
-        with pytest.raises(ValueError, match=message):
-            main([*base, *extra])
-    with pytest.raises(ValueError, match="no recipe named 'nothing'"):
-        main([*base, "--recipe", "nothing"])
-    with pytest.raises(FileNotFoundError, match="--negatives .* does not exist"):
-        main(
-            [
-                *base,
-                "--object",
-                "t",
-                "--negatives",
-                str(tmp / "no.png"),
-                "--false-alarms-per-image",
-                "1",
-            ]
-        )
+        assert main([*base, *extra]) == 2
+        err = capsys.readouterr().err
+        assert re.search(message, err) and len(err.strip().splitlines()) == 1, err
     with pytest.raises(SystemExit):
         main([*base, "--object", "thing", "--false-alarms-per-image", "-1"])
     assert "--false-alarms-per-image: expected a number >= 0" in capsys.readouterr().err

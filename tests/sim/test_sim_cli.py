@@ -34,8 +34,10 @@ def test_simulate_round_trip_through_the_gdxray_reader(tmp_path, capsys):
         np.testing.assert_allclose(truth[k], np.asarray(boxes[k - 1])[None], atol=1e-4)
 
 
-def test_simulate_rejects_bad_arguments(tmp_path):
-    with pytest.raises(ValueError, match="--views"):
+def test_simulate_rejects_bad_arguments(tmp_path, capsys):
+    with pytest.raises(SystemExit) as stop:
         main(["simulate", "--views", "0", "--out", str(tmp_path)])
-    with pytest.raises(ValueError, match="--series"):
-        main(["simulate", "--series", "bag1", "--out", str(tmp_path)])
+    assert stop.value.code == 2 and "--views: expected an integer >= 1" in capsys.readouterr().err
+    assert main(["simulate", "--series", "bag1", "--out", str(tmp_path)]) == 2
+    assert "--series: expected a name like B9001" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []  # nothing made

@@ -2,7 +2,8 @@
 
 import argparse
 
-from ._args import add_detect_arguments, detect_overrides
+from ._args import add_detect_arguments, detect_overrides, flag_error, scale_notes
+from ._checks import UsageError, image_argument, input_file, output_file
 
 NAME = "detect"
 HELP = "detect the trained object in an image; prints {'boxes': ..., 'scores': ...} as JSON"
@@ -18,7 +19,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "image", metavar="IMAGE", help="X-ray image (PNG, JPEG, TIFF; gray, RGB or 16-bit)"
     )
     parser.add_argument("--model", required=True, help="model file written by `xrayjax train`")
-    parser.add_argument("--out", default=None, help="figure with the boxes and scores drawn (PNG)")
+    parser.add_argument(
+        "--out",
+        default=None,
+        help="figure with the boxes and scores drawn (PNG, JPEG, ...; replaced if it exists, "
+        "never the IMAGE or the model)",
+    )
     add_detect_arguments(
         parser, "overrides that setting in every look of the model's operating point"
     )
@@ -40,68 +46,100 @@ def _without_point(path, header) -> str:
     )
 
 
-def run(args: argparse.Namespace) -> int:
+def _model_argument(text):
+    """The `--model` file loaded (finite arrays, a known format version), or a
+    `UsageError`."""
+    from xrayjax.detection import load
+
+    path = input_file(text, "--model")
+    try:
+        return path, load(path)
+    except ValueError as error:
+        raise UsageError("--model", str(error)) from None
+
+
+def check_arguments(args: argparse.Namespace):
+    """Every argument checked before any work: `(image, model path, model, out path or
+    None)`."""
+    from xrayjax.data import WRITE_SUFFIXES
+
+    image_path = input_file(args.image, "IMAGE")
+    model_path = input_file(args.model, "--model")
+    out = None
+    if args.out is not None:
+        out = output_file(
+            args.out, "--out", inputs=(image_path, model_path), suffixes=WRITE_SUFFIXES
+        )
+    image = image_argument(image_path, "IMAGE")
+    model_path, model = _model_argument(model_path)
+    return image, model_path, model, out
+
+
+def _looks(model, given):
+    """The detection settings of each look, with the flags `given` (DetectConfig fields)
+    applied; a setting the flags make invalid is a `UsageError` naming the flag."""
     import dataclasses
+
+    from xrayjax.detection import DetectConfig
+
+    point = model.operating_point
+    try:
+        if point is None:
+            return None, DetectConfig(**given)
+        looks = tuple(dataclasses.replace(look, **given) for look in point.looks)
+        return dataclasses.replace(point, looks=looks), None
+    except ValueError as error:
+        raise flag_error(error) from None
+
+
+def _figure(image, boxes, scores):
+    import cv2
+
+    from xrayjax.detection import to_gray8
+
+    figure = cv2.cvtColor(to_gray8(image), cv2.COLOR_GRAY2BGR)
+    thick = max(2, round(max(figure.shape) / 400))
+    for b, s in zip(boxes, scores, strict=True):
+        x1, y1, x2, y2 = (int(round(v)) for v in b)
+        cv2.rectangle(figure, (x1, y1), (x2, y2), (0, 0, 255), thick)
+        cv2.putText(
+            figure,
+            f"{s:.2f}",
+            (x1 + 3, max(y1 - 5, 12)),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.4 * thick,
+            (0, 0, 255),
+            max(1, thick // 2),
+        )
+    return figure
+
+
+def run(args: argparse.Namespace) -> int:
     import json
-    import pathlib
     import sys
 
-    import cv2
-    import numpy as np
+    from xrayjax.data import write_image
+    from xrayjax.detection import detect, detect_looks, model_header
 
-    from xrayjax.detection import (
-        DetectConfig,
-        detect,
-        detect_looks,
-        load,
-        model_header,
-        to_gray8,
-    )
-
-    path = pathlib.Path(args.image)
-    if not path.is_file():
-        raise FileNotFoundError(f"IMAGE {str(path)!r} does not exist")
-    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if image is None:
-        raise ValueError(f"IMAGE {str(path)!r} could not be read as an image")
-    if image.ndim == 3:
-        image = cv2.cvtColor(
-            image, cv2.COLOR_BGRA2RGB if image.shape[2] == 4 else cv2.COLOR_BGR2RGB
-        )
-    model = load(args.model)
+    image, model_path, model, out = check_arguments(args)
     given = detect_overrides(args)
-    point = model.operating_point
+    point, config = _looks(model, given)
+    for note in scale_notes(model, image.shape, point, config):
+        print(note, file=sys.stderr)
     if point is None:
         if not given:
-            print(_without_point(args.model, model_header(args.model)), file=sys.stderr)
+            print(_without_point(args.model, model_header(model_path)), file=sys.stderr)
         # Options left out keep DetectConfig's defaults.
-        dets = detect(model, image, DetectConfig(**given))
+        dets = detect(model, image, config)
         boxes, scores = dets.boxes, dets.scores
     else:
-        looks = tuple(dataclasses.replace(look, **given) for look in point.looks)
-        found = detect_looks(model, image, dataclasses.replace(point, looks=looks))
+        found = detect_looks(model, image, point)
         boxes, scores = found.boxes, found.scores
     result = {
         "boxes": [[round(float(v), 1) for v in b] for b in boxes],
         "scores": [round(float(s), 4) for s in scores],
     }
     print(json.dumps(result))
-    if args.out:
-        figure = cv2.cvtColor(to_gray8(image), cv2.COLOR_GRAY2BGR)
-        thick = max(2, round(max(figure.shape) / 400))
-        for b, s in zip(boxes, scores, strict=True):
-            x1, y1, x2, y2 = (int(round(v)) for v in b)
-            cv2.rectangle(figure, (x1, y1), (x2, y2), (0, 0, 255), thick)
-            cv2.putText(
-                figure,
-                f"{s:.2f}",
-                (x1 + 3, max(y1 - 5, 12)),
-                cv2.FONT_HERSHEY_SIMPLEX,
-                0.4 * thick,
-                (0, 0, 255),
-                max(1, thick // 2),
-            )
-        if not cv2.imwrite(str(args.out), figure):
-            raise ValueError(f"--out {args.out!r}: could not write the figure")
-        del np
+    if out is not None:
+        write_image(out, _figure(image, boxes, scores))
     return 0

@@ -3,7 +3,8 @@
 import argparse
 import sys
 
-from ._args import int_at_least
+from ._args import SEED, finite_float, int_at_least
+from ._checks import UsageError, output_folder
 
 NAME = "inspect"
 HELP = (
@@ -22,6 +23,8 @@ ROWS = (
     ("Q-active + G", "q", True),
     ("R-active + G", "random", True),
 )
+OUTPUTS = ("inspect.json", "summary.md", "fig11.png")
+"""The files written in --out."""
 # The inspection drawn in fig11.png comes from the first of these rows that was run.
 FIGURE_ROWS = (
     "Q-active + G",
@@ -98,10 +101,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--out",
         default="xrayjax_inspect",
         metavar="DIR",
-        help="output folder: inspect.json, summary.md, fig11.png (default xrayjax_inspect)",
+        help="output folder: inspect.json, summary.md, fig11.png, each replaced atomically "
+        "once every inspection is done (default xrayjax_inspect)",
     )
     parser.add_argument(
-        "--seed", type=int, default=0, help="seed of R-active and of the D moves (default 0)"
+        "--seed", type=SEED, default=0, help="seed of R-active and of the D moves (default 0)"
     )
     parser.add_argument(
         "--angle-unit",
@@ -124,7 +128,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     ):
         parser.add_argument(
             f"--reference-{name}",
-            type=float,
+            type=finite_float,
             nargs="+",
             default=list(default),
             metavar="DEG",
@@ -376,11 +380,18 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from xrayjax import pipelines
+    from xrayjax.data import SERIES_INCOMPLETE
     from xrayjax.detection import load
 
     folder = pathlib.Path(args.sequence)
     if not folder.is_dir():
         return _fail(f"SEQUENCE_DIR {str(folder)!r} is not a folder")
+    if (folder / SERIES_INCOMPLETE).exists():
+        return _fail(
+            f"SEQUENCE_DIR {str(folder)!r} is an incomplete series ({SERIES_INCOMPLETE}: "
+            "its writer was interrupted or failed); write it again (`xrayjax simulate ... "
+            "--overwrite`)"
+        )
     if not (folder / "projections.npz").is_file():
         return _fail(
             f"SEQUENCE_DIR {str(folder)!r} has no projections.npz (the projection matrix P "
@@ -437,9 +448,10 @@ def run(args: argparse.Namespace) -> int:
         )
     except ValueError as error:
         return _fail(f"--reference-{str(error)}")
-
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out = output_folder(args.out, "--out", files=OUTPUTS, inputs=(*series.paths, model_path))
+    except UsageError as error:
+        return _fail(str(error))
     first = series.image(0)
     rig, matched = _rig_for(first.shape[:2])
     rig_text = (
@@ -569,11 +581,11 @@ def run(args: argparse.Namespace) -> int:
             ],
         }
         report["methods"].append(row)
-    (out / "inspect.json").write_text(json.dumps(report, indent=1, allow_nan=False))
-    (out / "summary.md").write_text(summary)
+    import io
 
     import matplotlib.pyplot as plt
 
+    from xrayjax.data import write_bytes, write_text
     from xrayjax.plot import inspection_views_figure
 
     label = next((lab for lab in FIGURE_ROWS if lab in results), next(iter(results)))
@@ -593,8 +605,14 @@ def run(args: argparse.Namespace) -> int:
         title=f"{series.name}, {label}, start at image {numbers[ins.steps[0].index]}: "
         f"{verdict} (stop: {ins.stop})",
     )
-    fig.savefig(out / "fig11.png", dpi=110)
+    figure = io.BytesIO()
+    fig.savefig(figure, format="png", dpi=110)
     plt.close(fig)
+    # Every output is made before the first is written; each is replaced atomically.
+    out.mkdir(parents=True, exist_ok=True)
+    write_text(out / "inspect.json", json.dumps(report, indent=1, allow_nan=False))
+    write_text(out / "summary.md", summary)
+    write_bytes(out / "fig11.png", figure.getvalue())
     print(summary)
     print(f"wrote {out / 'inspect.json'}, {out / 'summary.md'}, {out / 'fig11.png'}")
     return 0

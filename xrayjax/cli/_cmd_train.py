@@ -3,10 +3,22 @@ calibrate its operating point on negative images."""
 
 import argparse
 
-from ._args import add_detect_arguments, detect_overrides, float_at_least, int_at_least
+from ._args import (
+    add_detect_arguments,
+    detect_overrides,
+    finite_float,
+    flag_error,
+    float_at_least,
+    int_at_least,
+)
+from ._checks import UsageError, image_argument, input_file, input_folder, output_file
 
 NAME = "train"
 HELP = "train an AISM detector from folders of training crops (and GDXray series' ground truth)"
+
+MAX_OBJECT_SIZE = 4096.0
+"""The largest `--object-size` (pixels): a crop enlarged beyond it would hold hundreds of
+millions of pixels."""
 
 # The command's own training defaults where no recipe is given (TrainConfig's elsewhere).
 _DEFAULTS = {"rotations": (0.0, 90.0, 180.0, 270.0), "flip": True, "codebook_size": 2000}
@@ -83,13 +95,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the negatives' ground-truth boxes are the target (not false alarms); default "
         "the recipe's, else no",
     )
-    parser.add_argument("--out", required=True, help="output model file (.npz)")
+    parser.add_argument(
+        "--out",
+        required=True,
+        help="output model file (.npz), written once the model is trained (atomically); an "
+        "existing file there is replaced only when it is an xrayjax model, never an input",
+    )
     train = parser.add_argument_group(
         "training settings", "TrainConfig fields; each given flag overrides the recipe's"
     )
     train.add_argument(
         "--rotations",
-        type=float,
+        type=finite_float,
         nargs="*",
         default=None,
         help="in-plane rotations of every crop (degrees; default 0 90 180 270)",
@@ -120,7 +137,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     train.add_argument(
         "--object-size",
-        type=float_at_least(0.0, strict=True),
+        type=float_at_least(0.0, strict=True, maximum=MAX_OBJECT_SIZE),
         default=None,
         metavar="PIXELS",
         help="each crop is resized so that its object's longer side is this many pixels "
@@ -128,7 +145,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     train.add_argument(
         "--contrast-threshold",
-        type=float_at_least(0.0, strict=True),
+        type=float_at_least(0.0, strict=True, maximum=1.0),
         default=None,
         metavar="T",
         help="SIFT contrast threshold (higher: fewer, stronger keypoints; stored in the "
@@ -137,7 +154,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     train.add_argument(
         "--codebook-size", type=int_at_least(1), default=None, help="visual words (default 2000)"
     )
-    parser.add_argument("--every", type=int, default=1, help="use every n-th crop of each folder")
+    parser.add_argument(
+        "--every",
+        type=int_at_least(1),
+        default=1,
+        help="use every n-th crop of each folder (default 1)",
+    )
     add_detect_arguments(
         parser,
         "sets that field of every look stored with the model (without a recipe: of its one look)",
@@ -145,18 +167,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _images_in(folder, what="CROPS_DIR"):
-    import pathlib
-
     from xrayjax.data import IMAGE_SUFFIXES
 
-    path = pathlib.Path(folder)
-    if not path.is_dir():
-        raise FileNotFoundError(f"{what} {str(path)!r} is not a folder")
+    path = input_folder(folder, what)
     files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
     if not files:
-        raise FileNotFoundError(
-            f"{what} {str(path)!r} holds no image ({', '.join(IMAGE_SUFFIXES)})"
-        )
+        raise UsageError(what, f"{str(path)!r} holds no image ({', '.join(IMAGE_SUFFIXES)})")
     return files
 
 
@@ -168,22 +184,46 @@ def _image_number(path):
         return None
 
 
-def _scene_images(folder, option):
-    """`(image, boxes)` of every image of a GDXray series folder that its ground_truth.txt
-    lists."""
-    import pathlib
+def _ground_truth(folder, option):
+    """The boxes of a series folder's ground_truth.txt, per image number."""
+    from xrayjax.data import read_ground_truth
 
-    from xrayjax.data import IMAGE_SUFFIXES, read_ground_truth, read_image
-
-    folder = pathlib.Path(folder)
     gt_file = folder / "ground_truth.txt"
     if not gt_file.is_file():
-        raise FileNotFoundError(f"{option} {str(folder)!r} has no ground_truth.txt")
-    boxes = read_ground_truth(gt_file)
+        raise UsageError(option, f"{str(folder)!r} has no ground_truth.txt")
+    try:
+        return read_ground_truth(gt_file)
+    except ValueError as error:
+        raise UsageError(option, str(error)) from None
+
+
+def _scene_images(folder, option):
+    """`(path, image, boxes)` of every image of a GDXray series folder that its
+    ground_truth.txt lists; a box that leaves no pixel of its image is an error."""
+    from xrayjax.data import IMAGE_SUFFIXES
+
+    folder = input_folder(folder, option)
+    boxes = _ground_truth(folder, option)
     out = []
     for f in sorted(folder.iterdir()):
-        if f.suffix.lower() in IMAGE_SUFFIXES and _image_number(f) in boxes:
-            out.append((read_image(f), boxes[_image_number(f)]))
+        k = _image_number(f)
+        if f.suffix.lower() in IMAGE_SUFFIXES and k in boxes:
+            image = image_argument(f, option)
+            h, w = image.shape
+            for box in boxes[k]:
+                x1, y1, x2, y2 = box
+                inside = x1 <= w - 1 and y1 <= h - 1 and x2 >= 0 and y2 >= 0
+                if not inside or x2 < x1 or y2 < y1:
+                    raise UsageError(
+                        option,
+                        f"{f}: the ground-truth box {[round(float(v), 1) for v in box]} "
+                        f"(x1, y1, x2, y2) of image {k} leaves no pixel of its {w} x {h} image",
+                    )
+            out.append((f, image, boxes[k]))
+    if not out:
+        raise UsageError(
+            option, f"{str(folder)!r}: ground_truth.txt lists none of the folder's images"
+        )
     return out
 
 
@@ -200,31 +240,55 @@ def _cut(image, boxes):
 
 
 def _negatives(paths, ignore_ground_truth):
-    """The calibration negatives: images, and per image the boxes to ignore (its
-    ground-truth boxes with `ignore_ground_truth`, from its folder's ground_truth.txt)."""
+    """The calibration negatives: their files, images, and per image the boxes to ignore
+    (its ground-truth boxes with `ignore_ground_truth`, from its folder's
+    ground_truth.txt)."""
     import pathlib
 
     import numpy as np
 
-    from xrayjax.data import read_ground_truth, read_image
-
-    images, ignore = [], []
+    files, images, ignore = [], [], []
     for p in paths:
         p = pathlib.Path(p)
         if p.is_dir():
-            files = _images_in(p, "--negatives")
-        elif p.is_file():
-            files = [p]
+            found = _images_in(p, "--negatives")
         else:
-            raise FileNotFoundError(f"--negatives {str(p)!r} does not exist")
-        for f in files:
-            images.append(read_image(f))
+            found = [input_file(p, "--negatives")]
+        for f in found:
+            files.append(f)
+            images.append(image_argument(f, "--negatives"))
             boxes = np.zeros((0, 4))
-            gt_file = f.parent / "ground_truth.txt"
-            if ignore_ground_truth and gt_file.is_file():
-                boxes = read_ground_truth(gt_file).get(_image_number(f), boxes)
+            if ignore_ground_truth and (f.parent / "ground_truth.txt").is_file():
+                boxes = _ground_truth(f.parent, "--negatives").get(_image_number(f), boxes)
             ignore.append(boxes)
-    return images, ignore
+    return files, images, ignore
+
+
+def _existing_output(path):
+    """An existing --out is replaced only when it is an xrayjax model."""
+    from xrayjax.detection import model_header
+
+    if not path.exists():
+        return
+    try:
+        model_header(path)
+    except (OSError, ValueError):
+        raise UsageError(
+            "--out",
+            f"{str(path)!r} exists and is not an xrayjax model: it is not replaced; choose "
+            "another file name",
+        ) from None
+
+
+def _crop_error(error, sources):
+    """A training error about `crops[i]` as one naming the crop's file (and box)."""
+    import re
+
+    match = re.match(r"crops\[(\d+)\]: (.*)", str(error))
+    if match is None or int(match.group(1)) >= len(sources):
+        return error
+    option, where = sources[int(match.group(1))]
+    return UsageError(option, f"{where}: {match.group(2)}")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -234,7 +298,6 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from xrayjax.data import read_image
     from xrayjax.detection import (
         DetectConfig,
         OperatingPoint,
@@ -246,64 +309,50 @@ def run(args: argparse.Namespace) -> int:
     )
     from xrayjax.pipelines import detector_recipe
 
-    recipe = detector_recipe(args.recipe) if args.recipe is not None else None
+    # Every argument is checked, and every image read, before the training.
+    try:
+        recipe = detector_recipe(args.recipe) if args.recipe is not None else None
+    except (FileNotFoundError, ValueError) as error:
+        raise UsageError("--recipe", str(error).removeprefix("recipe: ")) from None
     target = args.object if args.object is not None else (recipe.kind if recipe else None)
-    if target is None:
-        raise ValueError("--object: name the target (or give a --recipe, whose kind it is)")
+    if target is None or not str(target).strip():
+        raise UsageError("--object", "name the target (or give a --recipe, whose kind it is)")
     if recipe is not None and target != recipe.kind:
-        raise ValueError(
-            f"--object {target!r}: the recipe {recipe.name} is for {recipe.kind!r}; leave "
-            "--object out or give a recipe for this target"
+        raise UsageError(
+            f"--object {target!r}",
+            f"the recipe {recipe.name} is for {recipe.kind!r}; leave --object out or give a "
+            "recipe for this target",
         )
     detect_given = detect_overrides(args)
     if args.negatives and "threshold" in detect_given:
-        raise ValueError(
-            "--threshold: the thresholds are calibrated on --negatives; give one or the other"
+        raise UsageError(
+            "--threshold", "the thresholds are calibrated on --negatives; give one or the other"
         )
     if recipe is not None and not args.negatives:
-        raise ValueError(
-            f"--negatives: the recipe {recipe.name} calibrates each look's threshold on "
-            f"negative images ({recipe.data['calibration'].get('negatives', 'images without the target')}); "
-            "give them with --negatives"
+        raise UsageError(
+            "--negatives",
+            f"the recipe {recipe.name} calibrates each look's threshold on negative images "
+            f"({recipe.data['calibration'].get('negatives', 'images without the target')}); "
+            "give them with --negatives",
         )
     rate = args.false_alarms_per_image
     if rate is None and recipe is not None:
         rate = recipe.false_alarms_per_image
     if args.negatives and rate is None:
-        raise ValueError(
-            "--false-alarms-per-image: needed with --negatives when no recipe gives it"
+        raise UsageError(
+            "--false-alarms-per-image", "needed with --negatives when no recipe gives it"
         )
     ignore_gt = args.ignore_ground_truth
     if ignore_gt is None:
         ignore_gt = recipe.ignore_ground_truth if recipe is not None else False
-
-    # The calibration negatives first: a bad path fails before the training.
-    images, ignore = _negatives(args.negatives, ignore_gt) if args.negatives else ([], [])
-    crops, negatives = [], []
-    for folder in args.crops:
-        files = _images_in(folder)[:: max(1, args.every)]
-        crops.extend(read_image(f) for f in files)
-    for option, folders, cut, background in (
-        ("--scene-crops", args.scene_crops, True, False),
-        ("--scenes", args.scenes, True, True),
-        ("--scene-background", args.scene_background, False, True),
-    ):
-        for folder in folders:
-            for image, boxes in _scene_images(folder, option):
-                pieces, mask = _cut(image, boxes)
-                if cut:
-                    crops.extend(pieces)
-                if background:
-                    negatives.append((image, mask))
-    if not crops:
-        raise ValueError("no training crop found")
     clutter = args.clutter_copies
     if clutter is None and recipe is not None:
         clutter = recipe.train.clutter_copies
-    if clutter and not negatives:
-        raise ValueError(
-            "--clutter-copies: the copies are drawn over the background of the --scenes "
-            "images, but no --scenes were given"
+    if clutter and not (args.scenes or args.scene_background):
+        raise UsageError(
+            "--clutter-copies",
+            "the copies are drawn over the background of the --scenes images, but no "
+            "--scenes were given",
         )
     # Flags left out keep the recipe's settings, else the command's defaults, else TrainConfig's.
     flags = {
@@ -318,28 +367,70 @@ def run(args: argparse.Namespace) -> int:
     }
     flags = {k: v for k, v in flags.items() if v is not None}
     base = recipe.train if recipe is not None else TrainConfig(**_DEFAULTS)
-    config = dataclasses.replace(base, **flags)
-    bar = tqdm(total=len(crops), desc=f"training {target}", unit="crop")
-
-    def progress(done, total):
-        bar.update(done - bar.n)
-
-    model = train_aism(crops, config, negatives=negatives or None, progress=progress)
-    bar.close()
-
+    try:
+        config = dataclasses.replace(base, **flags)
+    except ValueError as error:
+        raise flag_error(error) from None
     point = None
     if recipe is not None:
         point = recipe.operating_point
     elif args.negatives or detect_given:
         point = OperatingPoint((DetectConfig(),))
     if point is not None and detect_given:
-        looks = tuple(dataclasses.replace(look, **detect_given) for look in point.looks)
+        try:
+            looks = tuple(dataclasses.replace(look, **detect_given) for look in point.looks)
+        except ValueError as error:
+            raise flag_error(error) from None
         point = dataclasses.replace(point, looks=looks)
+
+    crop_files = [f for folder in args.crops for f in _images_in(folder)[:: args.every]]
+    negative_files, images, ignore = (
+        _negatives(args.negatives, ignore_gt) if args.negatives else ([], [], [])
+    )
+    scenes = []
+    for option, folders, cut, background in (
+        ("--scene-crops", args.scene_crops, True, False),
+        ("--scenes", args.scenes, True, True),
+        ("--scene-background", args.scene_background, False, True),
+    ):
+        for folder in folders:
+            for found in _scene_images(folder, option):
+                scenes.append((option, cut, background, *found))
+    inputs = [*crop_files, *negative_files, *(s[3] for s in scenes)]
+    if recipe is not None:
+        inputs.append(recipe.data.get("path", ""))
+    out = output_file(args.out, "--out", inputs=[p for p in inputs if p])
+    _existing_output(out)
+
+    crops, sources, negatives = [], [], []
+    for f in crop_files:
+        crops.append(image_argument(f, "CROPS_DIR"))
+        sources.append(("CROPS_DIR", str(f)))
+    for option, cut, background, f, image, boxes in scenes:
+        pieces, mask = _cut(image, boxes)
+        if cut:
+            crops.extend(pieces)
+            sources.extend((option, f"{f} box {i + 1}") for i in range(len(pieces)))
+        if background:
+            negatives.append((image, mask))
+
+    bar = tqdm(total=len(crops), desc=f"training {target}", unit="crop")
+
+    def progress(done, total):
+        bar.update(done - bar.n)
+
+    try:
+        model = train_aism(crops, config, negatives=negatives or None, progress=progress)
+    except ValueError as error:
+        raise _crop_error(error, sources) from None
+    finally:
+        bar.close()
+
     if point is not None and args.negatives:
         max_overlap = recipe.max_overlap if recipe is not None else 0.1
         point = calibrate_looks(model, images, point, rate, ignore, max_overlap)
     model = with_operating_point(model, point)
-    save(args.out, model)
+    save(out, model)
     summary = {
         "object": target,
         "model": str(args.out),
