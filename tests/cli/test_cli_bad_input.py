@@ -259,10 +259,14 @@ INSPECT = [
     ("out is a file", ["inspect", "{d}/root/Baggages/B9001", "--model", "{d}/model.npz", "--out", "{d}/notes.txt"], "--out", "not a folder"),
     ("start beyond the views", ["inspect", "{d}/root/Baggages/B9001", "--model", "{d}/model.npz", "--start", "9"], "--start", "one of the views (1-3)"),
 ]
+OTHER = [
+    ("unknown script", ["repro", "--only", "table9"], "--only", "unknown script(s) ['table9']"),
+    ("no command flag", ["info", "--gdxray"], "--gdxray", "expected one argument"),
+]
 # fmt: on
 CASES = [
     pytest.param(argv, flag, text, id=f"{argv[0]}: {name}")
-    for name, argv, flag, text in DETECT + SIMULATE + CALIBRATE + TRAIN + INSPECT
+    for name, argv, flag, text in DETECT + SIMULATE + CALIBRATE + TRAIN + INSPECT + OTHER
 ]
 
 
@@ -354,6 +358,36 @@ def test_detect_out_replaced_atomically_or_kept_on_interrupt(inputs, tmp_path, c
     assert main([*args, "--threshold", "0", "--out", str(figure)]) == 130
     assert capsys.readouterr().err.strip().endswith("interrupted (no output was left half-written)")
     assert figure.read_bytes() == first and not _partials(tmp_path)
+
+
+def test_detect_says_when_a_model_is_used_off_its_working_scale(tmp_path, capsys, monkeypatch):
+    """A flag that moves the looks of a model's operating point off the scale their
+    thresholds were calibrated at, and an image smaller than the objects the model finds,
+    each get a note (the detection still runs)."""
+    monkeypatch.setattr(xrayjax.detection, "detect_looks", _fake_detect([]))
+    monkeypatch.setattr(xrayjax.detection, "detect", _fake_detect([]))
+    point = xrayjax.detection.OperatingPoint((xrayjax.detection.DetectConfig(upscale=2.0),))
+    save(tmp_path / "razor.npz", xrayjax.detection.with_operating_point(_model(), point))
+    cv2.imwrite(str(tmp_path / "bag.png"), _image())
+    args = ["detect", str(tmp_path / "bag.png"), "--model", str(tmp_path / "razor.npz")]
+    assert main(args) == 0
+    assert capsys.readouterr().err == ""  # at its working scale: no note
+    assert main([*args, "--upscale", "1"]) == 0
+    err = capsys.readouterr().err
+    assert "note: --upscale 1.0 moves the model's looks off their working scale (upscale 2.0" in err
+    # An image whose shorter side (15 px at upscale 1) is below the model's object size (40).
+    cv2.imwrite(str(tmp_path / "small.png"), _image()[:15, :30])
+    small = ["detect", str(tmp_path / "small.png"), "--model", str(_plain_model(tmp_path))]
+    assert main([*small, "--threshold", "1"]) == 0
+    err = capsys.readouterr().err
+    assert "objects of about 40 px" in err and "shorter side (15 px)" in err
+
+
+def _plain_model(folder):
+    """The hand-built model, without an operating point, saved in `folder`."""
+    path = folder / "plain.npz"
+    save(path, _model())
+    return path
 
 
 class _Interrupted(KeyboardInterrupt):

@@ -4,7 +4,8 @@ import argparse
 import os
 import pathlib
 import runpy
-import sys
+
+from ._checks import UsageError
 
 NAME = "repro"
 HELP = "regenerate the paper's tables and figures (paper_repro/ scripts) into paper_repro/results/"
@@ -49,16 +50,13 @@ def run(args: argparse.Namespace) -> int:
     chosen = names if args.only is None else args.only
     unknown = sorted(set(chosen) - set(names))
     if unknown:
-        print(f"--only: unknown script(s) {unknown}; expected names from {names}", file=sys.stderr)
-        return 2
+        raise UsageError("--only", f"unknown script(s) {unknown}; expected names from {names}")
     folder = paper_repro_dir()
     if not folder.is_dir():
-        print(
+        raise FileNotFoundError(
             f"paper_repro/ not found next to the installed package ({folder}); "
-            "run from a source checkout (pip install -e .)",
-            file=sys.stderr,
+            "run from a source checkout (pip install -e .)"
         )
-        return 2
     have_gdxray = (
         bool(os.environ.get("XRAYJAX_GDXRAY"))
         and pathlib.Path(os.environ["XRAYJAX_GDXRAY"]).is_dir()
