@@ -162,13 +162,16 @@ def gdxray_threat(
     """
     import cv2
 
+    from xrayjax.data import read_image  # the one decoder (complete images only)
+
     _check_kind(kind)
     path = pathlib.Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"path: GDXray crop not found: {path}")
-    gray = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if gray is None:
-        raise ValueError(f"path: cannot read an image from {path}")
+    try:
+        gray = read_image(path)
+    except ValueError as error:
+        raise ValueError(f"path: {error}") from None
     series = path.name.split("_")[0]
     if series in ("B0049", "B0051"):
         atten = attenuation_from_crop(gray)
