@@ -21,12 +21,11 @@ import jax
 import numpy as np
 
 import xrayjax
-from xrayjax import active, geometry as xg, pipelines, sim
+from xrayjax import geometry as xg, pipelines, sim
 from xrayjax.evaluation import iou
 
 RESULTS = pathlib.Path(__file__).resolve().parent / "results"
 THETA = 0.3
-CONFIG = active.InspectionConfig()
 STRATEGIES = (
     ("single view", "single", False),
     ("random-active", "random", False),
@@ -101,6 +100,15 @@ def pair_distances(views: pipelines.BagViews, angles, threshold):
 def run_kind(kind, args, report):
     t0 = time.time()
     system = pipelines.twin_system(kind, quick=args.small, verbose=True)
+    c = system.inspection
+    report["inspection"][kind] = {
+        "eps0": c.eps0,
+        "eps1": c.eps1,
+        "relative": c.relative,
+        "nd_move": c.nd_move,
+        "new_step_deg": c.new_step_deg,
+        "recipe": f"recipes/twin-{kind}.toml",
+    }
     report["q"][kind] = {
         "table": system.diagram.table(system.q),
         "policy": system.diagram.policy(system.q),
@@ -121,7 +129,7 @@ def run_kind(kind, args, report):
         views = pipelines.BagViews(system, bag, seed)
         start = float(np.random.default_rng(seed).choice(np.arange(0.0, 360.0, 10.0)))
         for name, strategy, validate in STRATEGIES:
-            config = dataclasses.replace(CONFIG, strategy=strategy, validate=validate)
+            config = dataclasses.replace(system.inspection, strategy=strategy, validate=validate)
             rng = np.random.default_rng(seed + 17)
             result, _, truths = pipelines.inspect_bag(system, views, start, config, rng)
             truth_of = None if threat is None else (lambda v, truths=truths: truths[v])
@@ -191,9 +199,18 @@ def write(report, args):
         "reward 100 P(GP) - 1 per rotation, discount 0.8, GP terminal. An inspection starts at "
         f"a stage angle drawn from the bag seed; it is scored on its final detections (a_o > {THETA}). "
         "Every strategy sees the same images of a bag. Validation keeps detections with "
-        f"epipolar partners (two views, d0 < {CONFIG.eps0:g} px + {CONFIG.relative:g} x the "
-        f"detections' size) or trifocal partners (three or more views, d1 < {CONFIG.eps1:g} px "
-        f"+ {CONFIG.relative:g} x size).",
+        "epipolar partners (two views, d0 < eps0 px + relative x the detections' size) or "
+        "trifocal partners (three or more views, d1 < eps1 px + relative x size); after a view "
+        "with no detection the stage goes to the next position by `nd_move` (new: an unseen "
+        "position of the `new_step_deg` grid). Settings from the recipes:",
+        "",
+        "| threat | eps0 (px) | eps1 (px) | relative | nd_move | new_step_deg | recipe |",
+        "|---|---|---|---|---|---|---|",
+        *(
+            f"| {k} | {c['eps0']:g} | {c['eps1']:g} | {c['relative']:g} | {c['nd_move']} | "
+            f"{c['new_step_deg']:g} | `{c['recipe']}` |"
+            for k, c in report["inspection"].items()
+        ),
         "",
     ]
     for kind, q in report["q"].items():
@@ -273,7 +290,7 @@ def main(argv=None) -> int:
     )
     args = parser.parse_args(argv)
     kinds = ("handgun", "razor_blade") if args.threat == "both" else (args.threat,)
-    report = {k: {} for k in ("q", "strategies", "inspections", "d0", "d1")}
+    report = {k: {} for k in ("inspection", "q", "strategies", "inspections", "d0", "d1")}
     report["package_versions"] = xrayjax.package_versions()
     for kind in kinds:
         run_kind(kind, args, report)

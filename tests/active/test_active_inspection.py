@@ -99,12 +99,43 @@ def test_single_view_and_no_validation(diagram_and_q):
 def test_random_strategy_and_max_views(diagram_and_q):
     diagram, q = diagram_and_q
     view, detector, pose, taken = world(false_alarms=False, detect_from=2.0)  # never detects
-    config = active.InspectionConfig(strategy="random", max_views=4)
+    config = active.InspectionConfig(strategy="random", max_views=4, nd_move="policy")
     result = active.inspect(view, detector, pose, diagram, q, 0.0, config, np.random.default_rng(1))
     assert len(result.steps) == 4 and not result.threat
     assert all(s.state == "ND" for s in result.steps)
     assert np.isin(np.diff(taken), diagram.actions_deg).all()
     assert "no threat found" in result.summary()
+
+
+@pytest.mark.parametrize("strategy", ["q", "random"])
+def test_no_detection_moves_to_a_new_unseen_position(diagram_and_q, strategy):
+    """The paper's D move (Fig. 2): after a view with no detection the stage goes to a
+    position of the grid never taken, drawn uniformly (not the constant action of ND)."""
+    diagram, q = diagram_and_q
+    config = active.InspectionConfig(strategy=strategy, max_views=36, new_step_deg=10.0)
+    draws = []
+    for seed in range(40):
+        view, detector, pose, taken = world(false_alarms=False, detect_from=2.0)
+        result = active.inspect(
+            view, detector, pose, diagram, q, 5.0, config, np.random.default_rng(seed)
+        )
+        angles = np.round(np.mod(taken, 360.0), 6)
+        # Every position of the grid 5, 15, ..., 355 once, then the loop stops.
+        assert len(result.steps) == 36 and result.steps[-1].action_deg is None
+        np.testing.assert_allclose(np.sort(angles), 5.0 + 10.0 * np.arange(36), atol=1e-6)
+        for a, b in zip(result.steps[:-1], result.steps[1:], strict=True):
+            assert -180.0 <= a.action_deg < 180.0
+            assert np.mod(b.gamma_deg - a.gamma_deg - a.action_deg + 1e-9, 360.0) < 1e-6
+        draws.append(angles[1])
+    # The first move is uniform over the 35 unseen positions: many are reached, none favoured.
+    values, counts = np.unique(draws, return_counts=True)
+    assert len(values) >= 20 and counts.max() <= 5
+    # With the Q matrix the constant ND action would repeat the same rotation.
+    policy = dict(config.__dict__, nd_move="policy", max_views=3)
+    view, detector, pose, taken = world(false_alarms=False, detect_from=2.0)
+    active.inspect(view, detector, pose, diagram, q, 5.0, active.InspectionConfig(**policy))
+    if strategy == "q":
+        assert len(set(np.diff(taken))) == 1
 
 
 def test_errors(diagram_and_q):
@@ -114,6 +145,15 @@ def test_errors(diagram_and_q):
         active.InspectionConfig(strategy="greedy")
     with pytest.raises(ValueError, match="max_views"):
         active.InspectionConfig(max_views=0)
+    with pytest.raises(ValueError, match="nd_move: expected 'new' or 'policy'"):
+        active.InspectionConfig(nd_move="random")
+    for bad in (0.0, 7.0, float("nan"), 200.0):
+        with pytest.raises(ValueError, match="new_step_deg: expected a divisor of 360"):
+            active.InspectionConfig(new_step_deg=bad)
+    with pytest.raises(ValueError, match="eps0: expected a finite number >= 0"):
+        active.InspectionConfig(eps0=float("inf"))
+    with pytest.raises(ValueError, match="relative: expected a finite number >= 0"):
+        active.InspectionConfig(relative=-0.1)
     with pytest.raises(ValueError, match="q: expected shape"):
         active.inspect(view, detector, pose, diagram, q[:, :3], 0.0)
     with pytest.raises(ValueError, match="gamma0_deg"):

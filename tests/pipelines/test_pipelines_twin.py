@@ -71,6 +71,7 @@ def test_twin_system_trains_and_detects_with_its_recipe(razor):
     assert system.detect_config == recipe.detect
     assert system.references.library.max_distance == recipe.pose_max_distance
     assert system.threshold == recipe.score_threshold
+    assert system.inspection == recipe.inspection
 
 
 @pytest.mark.parametrize("kind", sim.THREATS)
@@ -85,8 +86,15 @@ def test_twin_recipes_are_the_shipped_files(kind):
     assert pipelines.twin_recipe(kind, recipe=path) == recipe
     assert pipelines.twin_recipe(kind, recipe=f"twin-{kind}") == recipe
     # Each file says which scripts chose it on which bags, and what they reached there.
-    assert set(data["chosen_by"]) == {"detector", "score_threshold"}
+    assert set(data["chosen_by"]) == {"detector", "score_threshold", "inspection"}
     assert data["split"]["detector"]["development"] and data["development"]
+    # The inspection's settings are the file's [inspection] table, its threshold the score
+    # threshold; the reference poses cover both sides of the face-on pose.
+    inspection = recipe.inspection
+    assert inspection.threshold == data["score_threshold"]
+    assert {k: getattr(inspection, k) for k in data["inspection"]} == data["inspection"]
+    sides = {detection.pose_state(np.deg2rad(g), 0.7)[-1] for g in recipe.reference_gammas}
+    assert sides == {"1", "2"}
 
 
 def test_quick_recipe_trains_less_and_detects_the_same():

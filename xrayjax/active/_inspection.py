@@ -33,8 +33,16 @@ class InspectionConfig:
     - `eps0`, `eps1`, `relative`: the epipolar and trifocal tolerances (eq. 5, eq. 6) for
       the detection box centres are `eps0 + relative * size` and `eps1 + relative * size`
       pixels, size being the square root of the box area (`multiview_consistency`): box
-      centres stray from the projection of one 3D point in proportion to the box.
+      centres stray from the projection of one 3D point in proportion to the box. The paper
+      gives no values; the defaults are `PaperLoopConfig`'s principled placeholders (a few
+      pixels for one correspondence, twice that for a transfer, no size term), not tuned on
+      any data: a recipe chooses its own (e.g. `recipes/twin-handgun.toml`, `[inspection]`).
     - `max_per_view`: detections per view kept for validation (strongest first).
+    - `nd_move`: the move after a view with no detection. "new" (the paper's Fig. 2:
+      "arbitrarily, to a new position"): a stage angle drawn uniformly among those of the
+      grid `gamma0 + k * new_step_deg` never taken; "policy": the Q matrix's (or a random)
+      action of the state ND, like any other state.
+    - `new_step_deg`: the grid of "new" positions, degrees (a divisor of 360).
     """
 
     strategy: str = "q"
@@ -43,14 +51,30 @@ class InspectionConfig:
     threshold: float = 0.0
     goal: str = "GP"
     min_views: int = 2
-    eps0: float = 5.0
-    eps1: float = 10.0
-    relative: float = 0.2
+    eps0: float = 10.0
+    eps1: float = 20.0
+    relative: float = 0.0
     max_per_view: int = 5
+    nd_move: str = "new"
+    new_step_deg: float = 10.0
 
     def __post_init__(self):
         if self.strategy not in STRATEGIES:
             raise ValueError(f"strategy: expected one of {STRATEGIES}, got {self.strategy!r}")
+        if self.nd_move not in ("new", "policy"):
+            raise ValueError(f"nd_move: expected 'new' or 'policy', got {self.nd_move!r}")
+        step = self.new_step_deg
+        if not (
+            isinstance(step, int | float)
+            and math.isfinite(step)
+            and 0 < step <= 180
+            and abs(360.0 / step - round(360.0 / step)) < 1e-9
+        ):
+            raise ValueError(f"new_step_deg: expected a divisor of 360 in (0, 180], got {step!r}")
+        for name in ("eps0", "eps1", "relative"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
         if self.max_views < 1:
             raise ValueError(f"max_views: expected >= 1, got {self.max_views}")
         if self.min_views < 1:
@@ -131,7 +155,9 @@ def inspect(
     estimated (ND without detections). The inspection stops after `config.max_views` views,
     after one view for the "single" strategy, or in the goal state (see `InspectionConfig`);
     otherwise the stage turns by the chosen action: argmax_a Q(state, a) ("q") or a random
-    allowed action ("random"). A view already taken is never taken again: the next best
+    allowed action ("random"). After a view with no detection, with `config.nd_move` "new",
+    the stage goes to an angle drawn among those of the grid never taken (the inspection
+    stops when none is left). A view already taken is never taken again: the next best
     action that leads to a new angle is used. With `validate` and two or more views holding
     detections, only the detections with epipolar (two views) or trifocal (three or more
     views) partners are kept (`multiview_consistency`).
@@ -147,7 +173,7 @@ def inspect(
     - `diagram`, `q`: the state diagram and its learned `(S, A)` Q matrix.
     - `gamma0_deg`: the first stage angle.
     - `config`: an `InspectionConfig`.
-    - `rng`: NumPy generator for the "random" strategy.
+    - `rng`: NumPy generator for the "random" strategy and the "new" positions.
 
     **Returns:** an `InspectionResult`.
     """
@@ -186,7 +212,15 @@ def inspect(
             or (at_goal and (not config.validate or with_detections >= config.min_views))
         )
         action = None
-        if not done:
+        if not done and config.nd_move == "new" and not boxes.shape[0]:
+            grid = gamma0_deg + config.new_step_deg * np.arange(round(360.0 / config.new_step_deg))
+            unseen = [g for g in grid if round(g % 360.0, 6) not in seen]
+            if unseen:
+                target = float(unseen[int(rng.integers(len(unseen)))])
+                action = (target - gamma + 180.0) % 360.0 - 180.0
+            else:
+                done = True
+        elif not done:
             s = _state_index(diagram, state)
             if at_goal:
                 order = [smallest]

@@ -70,6 +70,9 @@ class TwinRecipe:
       threat alone; `pose_max_distance`: the set distance above which `estimate_pose` says
       "no pose".
     - `score_threshold`: the smallest detection score an inspection keeps.
+    - `inspection`: the settings of `xrayjax.active.inspect` (`InspectionConfig`: the
+      tolerances of the multi-view constraints, the move after no detection, ...), with
+      `threshold` the score threshold.
     """
 
     kind: str
@@ -81,6 +84,7 @@ class TwinRecipe:
     reference_gammas: tuple[float, ...]
     pose_max_distance: float
     score_threshold: float
+    inspection: InspectionConfig
 
 
 # Keys of a twin recipe file: the settings (also those a `[quick]` table may replace) and the
@@ -95,6 +99,7 @@ _SETTINGS = (
     "score_threshold",
     "train",
     "detect",
+    "inspection",
 )
 _RECORD = ("name", "chosen_by", "split", "development", "path")
 
@@ -232,7 +237,7 @@ def twin_recipe(
         for key, value in variant.items():
             if key not in _SETTINGS or key == "kind":
                 raise ValueError(f"recipe {read.name}: [quick] {key}: not a setting it can replace")
-            if key in ("train", "detect"):
+            if key in ("train", "detect", "inspection"):
                 base = data.get(key)
                 if not isinstance(base, dict) or not isinstance(value, dict):
                     read.fail(f"[quick.{key}]", "a table, as the file's", value)
@@ -240,6 +245,7 @@ def twin_recipe(
             data[key] = value
     if data["kind"] != kind:
         read.fail("kind", f"{kind!r} (asked for the {kind} recipe)", data["kind"])
+    threshold = read.number("score_threshold", data["score_threshold"])
     return TwinRecipe(
         kind=kind,
         train_poses=read.poses("train_poses", data["train_poses"]),
@@ -249,7 +255,10 @@ def twin_recipe(
         negative_seeds=read.seeds("negative_seeds", data["negative_seeds"]),
         reference_gammas=read.angles("reference_gammas", data["reference_gammas"]),
         pose_max_distance=read.number("pose_max_distance", data["pose_max_distance"], True),
-        score_threshold=read.number("score_threshold", data["score_threshold"]),
+        score_threshold=threshold,
+        inspection=read.config(
+            "inspection", InspectionConfig, data["inspection"], threshold=threshold
+        ),
     )
 
 
@@ -296,8 +305,9 @@ def _elapsed(desc: str, progress: bool):
 @dataclasses.dataclass
 class TwinSystem:
     """Everything an inspection on the twin needs: the rig, the AISM model, the reference
-    poses (eq. 1), the state diagram and its learned Q matrix, the score threshold and the
-    detection settings (threshold 0: the inspection applies `threshold`)."""
+    poses (eq. 1), the state diagram and its learned Q matrix, the score threshold, the
+    detection settings (threshold 0: the inspection applies `threshold`) and the recipe's
+    inspection settings (`InspectionConfig`)."""
 
     kind: str
     rig: sim.Rig
@@ -307,6 +317,7 @@ class TwinSystem:
     q: np.ndarray
     threshold: float
     detect_config: DetectConfig
+    inspection: InspectionConfig
 
 
 def _alone(kind: str) -> sim.Scene:
@@ -670,6 +681,7 @@ def twin_system(
         np.asarray(views.q),
         spec.score_threshold,
         spec.detect,
+        spec.inspection,
     )
 
 
@@ -720,8 +732,9 @@ def inspect_bag(
     rng: np.random.Generator | None = None,
 ) -> tuple[InspectionResult, list[np.ndarray], list[np.ndarray | None]]:
     """One inspection of a twin bag from `gamma0_deg` with the system's detector, reference
-    poses and Q matrix (the score threshold is the system's). Returns the result and, per
-    step, the image and the ground-truth box."""
+    poses and Q matrix, and `config` (default: the recipe's, `system.inspection`; the score
+    threshold is the system's). Returns the result and, per step, the image and the
+    ground-truth box."""
     images, truths = [], []
 
     def view(gamma_deg):
@@ -737,6 +750,6 @@ def inspect_bag(
         est, state = system.references.estimate(d.features_of(0))
         return state, est.distance
 
-    config = dataclasses.replace(config or InspectionConfig(), threshold=system.threshold)
+    config = dataclasses.replace(config or system.inspection, threshold=system.threshold)
     result = inspect(view, detector, pose, system.diagram, system.q, gamma0_deg, config, rng)
     return result, images, truths
