@@ -91,10 +91,12 @@ def bags_of(split: str, kind: str, n_bags: int, n_free: int):
 
 def cache_key(kind, seed, threat, args) -> str:
     """What a cached sequence depends on: the bag, the sequence, the run's size (quick
-    detector and reference grid) and the package versions."""
+    detector and reference grid), the detector's recipe file (`twin_model_key`) and the
+    package versions."""
     size = [args.small, SMALL_REFERENCES] if args.small else [args.small]
+    model = pipelines.twin_model_key(kind, quick=args.small)
     text = json.dumps(
-        [kind, seed, threat, args.views, args.step, *size, xrayjax.package_versions()],
+        [kind, seed, threat, args.views, args.step, *size, model, xrayjax.package_versions()],
         sort_keys=True,
     )
     return hashlib.sha1(text.encode()).hexdigest()[:12]
