@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ._checks import check_finite, check_rank_projection
+from ._checks import check_all_finite, check_finite, check_rank_projection
 from ._points import safe_norm
 
 
@@ -138,9 +138,10 @@ def epipolar_line(F: Float[ArrayLike, "3 3"], x_i: Float[ArrayLike, " d"]) -> Fl
 
     `x_i` is a pixel point `(2,)` or a homogeneous point `(3,)` (points at infinity allowed).
     At the epipole `F x_i = 0` and every line through the epipole of view j is epipolar:
-    the zero vector is returned.
+    the zero vector is returned. NaN or inf in `F` or `x_i` is an error.
     """
-    line, degenerate = _line_data(jnp.asarray(F), jnp.asarray(x_i))
+    F, x_i = check_all_finite(F=jnp.asarray(F), x_i=jnp.asarray(x_i))
+    line, degenerate = _line_data(F, x_i)
     n2 = line[0] ** 2 + line[1] ** 2
     ok = (n2 > 0) & ~degenerate
     return jnp.where(ok, line / jnp.sqrt(jnp.where(ok, n2, 1.0)), jnp.zeros_like(line))
@@ -174,49 +175,73 @@ def _point_line_distance(line: Array, degenerate: Array, e_j: Array, x_j: Array)
 
 
 def epipolar_distance(
-    F: Float[ArrayLike, "3 3"], x_i: Float[ArrayLike, " di"], x_j: Float[ArrayLike, " dj"]
+    F: Float[ArrayLike, "3 3"],
+    x_i: Float[ArrayLike, " di"],
+    x_j: Float[ArrayLike, " dj"],
+    *,
+    check: bool = True,
 ) -> Float[Array, ""]:
     """The paper's eq. 5: the distance in pixels from `x_j` to the epipolar line of `x_i`,
     `|x_j^T F x_i| / sqrt(l_1^2 + l_2^2)` with `l = F x_i`.
 
     Defined everywhere: for `x_i` on the epipole of view i (its ray is the baseline) the
     distance from `x_j` to the epipole of view j is returned; for `x_j` at infinity
-    (homogeneous `w = 0`) the distance is `inf`.
+    (homogeneous `w = 0`) the distance is `inf`. NaN or inf in `F`, `x_i` or `x_j` is an
+    error naming the argument (`equinox.error_if`, inside `jit` too).
 
     **Arguments:**
 
     - `F`: fundamental matrix with `x_j^T F x_i = 0`.
     - `x_i`, `x_j`: pixel points `(2,)` (or homogeneous `(3,)`) in views i and j.
+    - `check`: `False` leaves out the finiteness check, for jitted hot paths whose inputs
+      were checked beforehand (on a small vmapped call the check's branch costs a few
+      microseconds on CPU, about 5%); NaN then gives NaN or inf, silently.
 
     **Returns:** a scalar distance in pixels.
     """
-    F = jnp.asarray(F)
-    line, degenerate = _line_data(F, jnp.asarray(x_i))
-    return _point_line_distance(line, degenerate, _null_vector_rank2(F), jnp.asarray(x_j))
+    F, x_i, x_j = jnp.asarray(F), jnp.asarray(x_i), jnp.asarray(x_j)
+    if check:
+        F, x_i, x_j = check_all_finite(F=F, x_i=x_i, x_j=x_j)
+    return _epipolar_distance(F, x_i, x_j)
+
+
+def _epipolar_distance(F: Array, x_i: Array, x_j: Array) -> Array:
+    """`epipolar_distance` without the input checks."""
+    line, degenerate = _line_data(F, x_i)
+    return _point_line_distance(line, degenerate, _null_vector_rank2(F), x_j)
 
 
 def epipolar_distance_matrix(
-    F: Float[ArrayLike, "3 3"], xs_i: Float[ArrayLike, "n di"], xs_j: Float[ArrayLike, "m dj"]
+    F: Float[ArrayLike, "3 3"],
+    xs_i: Float[ArrayLike, "n di"],
+    xs_j: Float[ArrayLike, "m dj"],
+    *,
+    check: bool = True,
 ) -> Float[Array, "n m"]:
     """`epipolar_distance` (eq. 5) for all pairs: `D[a, b]` is the distance from `xs_j[b]` to
-    the epipolar line of `xs_i[a]`.
+    the epipolar line of `xs_i[a]`. NaN or inf in `F`, `xs_i` or `xs_j` is an error naming
+    the argument (inside `jit` too); the check costs one pass over the inputs and one
+    branch, small beside the `n * m` distances. `check=False` leaves it out (inputs checked
+    beforehand).
     """
-    F = check_finite(jnp.asarray(F), "F")
-    lines, degenerate = jax.vmap(_line_data, in_axes=(None, 0))(F, jnp.asarray(xs_i))
+    F, xs_i, xs_j = jnp.asarray(F), jnp.asarray(xs_i), jnp.asarray(xs_j)
+    if check:
+        F, xs_i, xs_j = check_all_finite(F=F, xs_i=xs_i, xs_j=xs_j)
+    lines, degenerate = jax.vmap(_line_data, in_axes=(None, 0))(F, xs_i)
     e_j = _null_vector_rank2(F)  # e_j^T F = 0
     per_line = jax.vmap(_point_line_distance, in_axes=(None, None, None, 0))
-    return jax.vmap(per_line, in_axes=(0, 0, None, None))(lines, degenerate, e_j, jnp.asarray(xs_j))
+    return jax.vmap(per_line, in_axes=(0, 0, None, None))(lines, degenerate, e_j, xs_j)
 
 
 def symmetric_epipolar_distance(
     F: Float[ArrayLike, "3 3"], x_i: Float[ArrayLike, " di"], x_j: Float[ArrayLike, " dj"]
 ) -> Float[Array, ""]:
     """Root mean square of the two epipolar distances, `sqrt((d(x_j, F x_i)^2 +
-    d(x_i, F^T x_j)^2) / 2)`, in pixels (cf. H&Z eq. 11.10).
+    d(x_i, F^T x_j)^2) / 2)`, in pixels (cf. H&Z eq. 11.10). NaN or inf is an error.
     """
-    F = jnp.asarray(F)
-    d_j = epipolar_distance(F, x_i, x_j)
-    d_i = epipolar_distance(F.T, x_j, x_i)
+    F, x_i, x_j = check_all_finite(F=jnp.asarray(F), x_i=jnp.asarray(x_i), x_j=jnp.asarray(x_j))
+    d_j = _epipolar_distance(F, x_i, x_j)
+    d_i = _epipolar_distance(F.T, x_j, x_i)
     return jnp.sqrt((d_j**2 + d_i**2) / 2)
 
 
@@ -225,11 +250,12 @@ def sampson_distance(
 ) -> Float[Array, ""]:
     """The Sampson (first-order geometric) error in pixels: the square root of H&Z eq. 11.9,
     `|x_j^T F x_i| / sqrt((F x_i)_1^2 + (F x_i)_2^2 + (F^T x_j)_1^2 + (F^T x_j)_2^2)`.
-    Zero for an exact correspondence; 0 when both points sit on their epipoles.
+    Zero for an exact correspondence; 0 when both points sit on their epipoles. NaN or inf
+    is an error.
     """
-    F = jnp.asarray(F)
-    xi = _as_homogeneous(jnp.asarray(x_i), "x_i")
-    xj = _as_homogeneous(jnp.asarray(x_j), "x_j")
+    F, x_i, x_j = check_all_finite(F=jnp.asarray(F), x_i=jnp.asarray(x_i), x_j=jnp.asarray(x_j))
+    xi = _as_homogeneous(x_i, "x_i")
+    xj = _as_homogeneous(x_j, "x_j")
     a = F @ xi
     b = F.T @ xj
     den2 = a[0] ** 2 + a[1] ** 2 + b[0] ** 2 + b[1] ** 2

@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-from ._checks import check_finite, check_rank_projection
+from ._checks import check_all_finite, check_rank_projection
 from ._epipolar import _as_homogeneous, _normalised_cameras, _null_vector_and_sine, _remove_row
 from ._points import safe_norm
 
@@ -50,7 +50,11 @@ def trifocal_from_projections(
 
 
 def transfer_point(
-    T: Float[ArrayLike, "3 3 3"], x_i: Float[ArrayLike, " di"], x_j: Float[ArrayLike, " dj"]
+    T: Float[ArrayLike, "3 3 3"],
+    x_i: Float[ArrayLike, " di"],
+    x_j: Float[ArrayLike, " dj"],
+    *,
+    check: bool = True,
 ) -> Float[Array, "2"]:
     """Transfer a correspondence `(x_i, x_j)` to view k with the trifocal tensor.
 
@@ -62,12 +66,23 @@ def transfer_point(
     it), so no fundamental matrix is needed.
 
     When `x_i` lies on the epipole the epipolar line is undefined and the result is `inf`.
+    NaN or inf in `T`, `x_i` or `x_j` is an error naming the argument (`equinox.error_if`,
+    inside `jit` too). `check=False` leaves the check out, for jitted hot paths whose inputs
+    were checked beforehand (its branch costs a few microseconds per call on CPU); NaN then
+    gives NaN, silently.
 
     **Returns:** `x_k`, a pixel point `(2,)`.
     """
-    T = jnp.asarray(T)
-    xi = _as_homogeneous(jnp.asarray(x_i), "x_i")
-    xj = _as_homogeneous(jnp.asarray(x_j), "x_j")
+    T, x_i, x_j = jnp.asarray(T), jnp.asarray(x_i), jnp.asarray(x_j)
+    if check:
+        T, x_i, x_j = check_all_finite(T=T, x_i=x_i, x_j=x_j)
+    return _transfer_point(T, x_i, x_j)
+
+
+def _transfer_point(T: Array, x_i: Array, x_j: Array) -> Array:
+    """`transfer_point` without the input checks."""
+    xi = _as_homogeneous(x_i, "x_i")
+    xj = _as_homogeneous(x_j, "x_j")
     M = jnp.einsum("a,aqr->qr", xi, T)
     l_e, sine = _null_vector_and_sine(M)  # epipolar line of x_i in view j: l_e^T M = 0
     # At the epipole M drops to rank 1 and the epipolar line is undefined.
@@ -88,11 +103,18 @@ def trifocal_distance(
     x_i: Float[ArrayLike, "2"],
     x_j: Float[ArrayLike, "2"],
     x_k: Float[ArrayLike, "2"],
+    *,
+    check: bool = True,
 ) -> Float[Array, ""]:
     """The paper's eq. 6: the distance in pixels between `x_k` and the point transferred from
-    `(x_i, x_j)` by the trifocal tensor. `inf` where the transfer is undefined.
+    `(x_i, x_j)` by the trifocal tensor. `inf` where the transfer is undefined; NaN or inf
+    in the inputs is an error naming the argument (`check=False` leaves the check out, as in
+    `transfer_point`).
     """
-    return safe_norm(jnp.asarray(x_k) - transfer_point(T, x_i, x_j))
+    T, x_i, x_j, x_k = (jnp.asarray(a) for a in (T, x_i, x_j, x_k))
+    if check:
+        T, x_i, x_j, x_k = check_all_finite(T=T, x_i=x_i, x_j=x_j, x_k=x_k)
+    return safe_norm(x_k - _transfer_point(T, x_i, x_j))
 
 
 def trifocal_distance_tensor(
@@ -100,12 +122,19 @@ def trifocal_distance_tensor(
     xs_i: Float[ArrayLike, "n 2"],
     xs_j: Float[ArrayLike, "m 2"],
     xs_k: Float[ArrayLike, "l 2"],
+    *,
+    check: bool = True,
 ) -> Float[Array, "n m l"]:
     """`trifocal_distance` (eq. 6) for all triples: `D[a, b, c]` is the distance from `xs_k[c]`
-    to the transfer of `(xs_i[a], xs_j[b])`. The `n * m` transfers are computed once.
+    to the transfer of `(xs_i[a], xs_j[b])`. The `n * m` transfers are computed once. NaN or
+    inf in `T` or the points is an error naming the argument (inside `jit` too); the check
+    costs one pass over the inputs and one branch, small beside the `n * m * l` distances.
+    `check=False` leaves it out (inputs checked beforehand).
     """
-    T = check_finite(jnp.asarray(T), "T")
-    transfer = jax.vmap(jax.vmap(transfer_point, in_axes=(None, None, 0)), in_axes=(None, 0, None))
-    x_hat = transfer(T, jnp.asarray(xs_i), jnp.asarray(xs_j))  # (n, m, 2)
-    diff = x_hat[:, :, None, :] - jnp.asarray(xs_k)[None, None, :, :]
+    T, xs_i, xs_j, xs_k = (jnp.asarray(a) for a in (T, xs_i, xs_j, xs_k))
+    if check:
+        T, xs_i, xs_j, xs_k = check_all_finite(T=T, xs_i=xs_i, xs_j=xs_j, xs_k=xs_k)
+    transfer = jax.vmap(jax.vmap(_transfer_point, in_axes=(None, None, 0)), in_axes=(None, 0, None))
+    x_hat = transfer(T, xs_i, xs_j)  # (n, m, 2)
+    diff = x_hat[:, :, None, :] - xs_k[None, None, :, :]
     return safe_norm(diff)
