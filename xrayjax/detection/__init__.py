@@ -38,13 +38,19 @@ from ._kmeans import KMeansResult as KMeansResult, kmeans as kmeans
 from ._model import (
     FORMAT_VERSION as FORMAT_VERSION,
     AISMModel as AISMModel,
+    Occurrences as Occurrences,
+    TrainingKeypoints as TrainingKeypoints,
+    learn_codebook as learn_codebook,
     load as load,
     model_header as model_header,
+    occurrences as occurrences,
     outline_polygon as outline_polygon,
     over_clutter as over_clutter,
     save as save,
     train_aism as train_aism,
+    training_keypoints as training_keypoints,
     with_operating_point as with_operating_point,
+    word_weights as word_weights,
 )
 from ._operating_point import (
     calibrate_looks as calibrate_looks,

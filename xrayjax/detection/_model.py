@@ -291,6 +291,184 @@ def _negative_descriptors(
     return np.concatenate(out) if out else np.zeros((0, 128), np.float32)
 
 
+class TrainingKeypoints(NamedTuple):
+    """The keypoints of every training view (`training_keypoints`), N of them, with what an
+    occurrence stores of each (AISM's occurrence: the object relative to the keypoint).
+
+    - `descriptors`: `(N, 128)`.
+    - `boxes`: `(N, 4)` the object's box relative to the keypoint, in units of its scale.
+    - `scales`: `(N,)` the keypoint scales.
+    - `offsets`: `(N, 2)` the offset to the object's reference centre in the keypoint's own
+      frame (turned by minus its orientation), in units of its scale.
+    - `angles`: `(N,)` the keypoint's orientation relative to the object's frame.
+    - `outline_ids`: `(N,)` the training outline each keypoint belongs to.
+    - `outlines`: `(L, V, 2)` every training object's outline polygon (padded by repeating
+      its first vertex).
+    - `sizes`: the object size of every training view (their median is the model's).
+    """
+
+    descriptors: np.ndarray
+    boxes: np.ndarray
+    scales: np.ndarray
+    offsets: np.ndarray
+    angles: np.ndarray
+    outline_ids: np.ndarray
+    outlines: np.ndarray
+    sizes: tuple[float, ...]
+
+
+class Occurrences(NamedTuple):
+    """The occurrences of every codebook entry (`occurrences`): at most O per entry, padded.
+    `boxes (K, O, 4)`, `scales (K, O)` (1 where padded), `offsets (K, O, 2)`, `angles (K,
+    O)`, `outlines (K, O)` as in `TrainingKeypoints`, and `counts (K,)` the real ones."""
+
+    boxes: np.ndarray
+    scales: np.ndarray
+    offsets: np.ndarray
+    angles: np.ndarray
+    outlines: np.ndarray
+    counts: np.ndarray
+
+
+def training_keypoints(
+    crops: Sequence[Any],
+    config: TrainConfig,
+    clutter: Sequence[np.ndarray] = (),
+    progress: Callable[[int, int], None] | None = None,
+) -> TrainingKeypoints:
+    """Step 1: for every crop the object is segmented from the flat background
+    (`segment_object`), the crop is brought to the model's pixel scale
+    (`config.object_size`), and every training view (the crop, its rotations and mirror
+    images, and with `clutter` its copies over background patches) contributes the SIFT
+    keypoints on or near the object, each with the object's box relative to it (from the
+    object's outline in that view), its offset to the object's centre and its orientation in
+    the object's frame. `progress(done, total)` is called after each crop."""
+    feats, boxes, scales, sizes = [], [], [], []
+    offsets, angles, outline_ids, outlines = [], [], [], []
+    for i, crop in enumerate(crops):
+        views, crop_outlines = _training_features(crop, config, i, clutter)
+        first = len(outlines)
+        outlines.extend(crop_outlines)
+        for v in views:
+            sizes.append(v.size)
+            f = v.features
+            if f.n_keypoints == 0:
+                continue
+            feats.append(f.descriptors)
+            pos = f.positions.astype(np.float64)
+            s = f.scales[:, None].astype(np.float64)
+            boxes.append((v.box[None, :] - np.concatenate([pos, pos], axis=1)) / s)
+            scales.append(f.scales.astype(np.float64))
+            theta = f.orientations.astype(np.float64)
+            d = (v.centre[None, :] - pos) / s
+            cos, sin = np.cos(theta), np.sin(theta)
+            # R(-theta) d, R(t) = [[cos t, -sin t], [sin t, cos t]] in pixel axes.
+            offsets.append(
+                np.stack([cos * d[:, 0] + sin * d[:, 1], -sin * d[:, 0] + cos * d[:, 1]], 1)
+            )
+            angles.append(wrap_angle(theta - v.alpha))
+            outline_ids.append(np.full(f.n_keypoints, first + v.base, np.int64))
+        if progress is not None:
+            progress(i + 1, len(crops))
+    if not feats:
+        raise ValueError("crops: no SIFT keypoint found on any training object")
+    n_vertices = max(o.shape[0] for o in outlines)
+    padded = [
+        np.concatenate([o, np.repeat(o[:1], n_vertices - o.shape[0], axis=0)]) for o in outlines
+    ]
+    return TrainingKeypoints(
+        np.concatenate(feats),
+        np.concatenate(boxes),
+        np.concatenate(scales),
+        np.concatenate(offsets),
+        np.concatenate(angles),
+        np.concatenate(outline_ids),
+        np.stack(padded),
+        tuple(sizes),
+    )
+
+
+def learn_codebook(
+    descriptors: np.ndarray, config: TrainConfig, rng: np.random.Generator
+) -> jnp.ndarray:
+    """Step 2, the visual codebook: `kmeans` of the descriptors (at most
+    `config.kmeans_sample` of them, drawn with `rng`) into `min(config.codebook_size, N //
+    4)` words (at least 1).
+
+    **Returns:** `(K, 128)` codebook entries.
+    """
+    n = descriptors.shape[0]
+    k = int(min(config.codebook_size, max(1, n // 4)))
+    sample = descriptors
+    if n > config.kmeans_sample:
+        sample = descriptors[rng.choice(n, config.kmeans_sample, replace=False)]
+    key = jax.random.key(config.seed)
+    return kmeans(key, jnp.asarray(sample), k, max_iter=config.kmeans_iterations).centres
+
+
+def word_weights(
+    codebook: Any,
+    labels: np.ndarray,
+    backgrounds: Sequence[Any],
+    config: TrainConfig,
+) -> np.ndarray:
+    """Step 3, the adaptation to cluttered bags: each entry's share of the training
+    keypoints `f_pos` (their nearest entries, `labels`) and of the negative keypoints `f_neg`
+    give it the weight `f_pos / (f_pos + lambda * f_neg)` (`lambda =
+    config.negative_strength`); 1 for every entry without negatives.
+
+    **Returns:** `(K,)` weights.
+    """
+    k = np.shape(codebook)[0]
+    weights = np.ones(k)
+    if not backgrounds:
+        return weights
+    neg = _negative_descriptors(backgrounds, config)
+    if neg.shape[0] == 0:
+        return weights
+    neg_labels, _ = nearest_centres(jnp.asarray(neg), jnp.asarray(codebook))
+    neg_counts = np.bincount(np.asarray(neg_labels), minlength=k)
+    f_pos = np.bincount(labels, minlength=k) / labels.shape[0]
+    f_neg = neg_counts / neg.shape[0]
+    denom = f_pos + config.negative_strength * f_neg
+    return np.where(denom > 0, f_pos / np.where(denom > 0, denom, 1.0), 0.0)
+
+
+def occurrences(
+    keypoints: TrainingKeypoints,
+    labels: np.ndarray,
+    k: int,
+    config: TrainConfig,
+    rng: np.random.Generator,
+) -> Occurrences:
+    """Step 4: each training keypoint is an occurrence of its nearest codebook entry
+    (`labels`); an entry keeps at most `config.max_occurrences` of them (drawn with `rng`
+    when it has more)."""
+    counts_all = np.bincount(labels, minlength=k)
+    o = int(min(config.max_occurrences, max(1, counts_all.max())))
+    occ = Occurrences(
+        np.zeros((k, o, 4)),
+        np.ones((k, o)),
+        np.zeros((k, o, 2)),
+        np.zeros((k, o)),
+        np.zeros((k, o), np.int64),
+        np.zeros(k, np.int64),
+    )
+    order = np.argsort(labels, kind="stable")
+    starts = np.concatenate([[0], np.cumsum(counts_all)])
+    for e in range(k):
+        idx = order[starts[e] : starts[e + 1]]
+        if idx.size > o:
+            idx = rng.choice(idx, o, replace=False)
+        occ.boxes[e, : idx.size] = keypoints.boxes[idx]
+        occ.scales[e, : idx.size] = keypoints.scales[idx]
+        occ.offsets[e, : idx.size] = keypoints.offsets[idx]
+        occ.angles[e, : idx.size] = keypoints.angles[idx]
+        occ.outlines[e, : idx.size] = keypoints.outline_ids[idx]
+        occ.counts[e] = idx.size
+    return occ
+
+
 def train_aism(
     crops: Sequence[Any],
     config: TrainConfig = TrainConfig(),
@@ -333,7 +511,8 @@ def train_aism(
 
     **Returns:**
 
-    The `AISMModel`.
+    The `AISMModel`. The steps: `training_keypoints`, `learn_codebook`, `word_weights`,
+    `occurrences`.
     """
     if len(crops) == 0:
         raise ValueError("crops: expected at least one training crop")
@@ -342,103 +521,29 @@ def train_aism(
             "config.clutter_copies: the copies are drawn over the negatives' background, "
             "but no negatives were given"
         )
-    all_feats, all_boxes, all_scales, sizes = [], [], [], []
-    all_offsets, all_angles, all_outline_ids, outlines = [], [], [], []
     backgrounds = _negative_images(negatives, config) if negatives else []
     clutter = backgrounds if config.clutter_copies > 0 else []
-    for i, crop in enumerate(crops):
-        views, crop_outlines = _training_features(crop, config, i, clutter)
-        first = len(outlines)
-        outlines.extend(crop_outlines)
-        for v in views:
-            sizes.append(v.size)
-            f = v.features
-            if f.n_keypoints == 0:
-                continue
-            all_feats.append(f.descriptors)
-            pos = f.positions.astype(np.float64)
-            s = f.scales[:, None].astype(np.float64)
-            rel = (v.box[None, :] - np.concatenate([pos, pos], axis=1)) / s
-            all_boxes.append(rel)
-            all_scales.append(f.scales.astype(np.float64))
-            theta = f.orientations.astype(np.float64)
-            d = (v.centre[None, :] - pos) / s
-            cos, sin = np.cos(theta), np.sin(theta)
-            # R(-theta) d, R(t) = [[cos t, -sin t], [sin t, cos t]] in pixel axes.
-            all_offsets.append(
-                np.stack([cos * d[:, 0] + sin * d[:, 1], -sin * d[:, 0] + cos * d[:, 1]], 1)
-            )
-            all_angles.append(wrap_angle(theta - v.alpha))
-            all_outline_ids.append(np.full(f.n_keypoints, first + v.base, np.int64))
-        if progress is not None:
-            progress(i + 1, len(crops))
-    if not all_feats:
-        raise ValueError("crops: no SIFT keypoint found on any training object")
-    descriptors = np.concatenate(all_feats)
-    rel_boxes = np.concatenate(all_boxes)
-    scales = np.concatenate(all_scales)
-    offsets = np.concatenate(all_offsets)
-    angles = np.concatenate(all_angles)
-    outline_ids = np.concatenate(all_outline_ids)
-    n_vertices = max(o.shape[0] for o in outlines)
-    outline_array = np.stack(
-        [np.concatenate([o, np.repeat(o[:1], n_vertices - o.shape[0], axis=0)]) for o in outlines]
-    )
-    n = descriptors.shape[0]
+    keypoints = training_keypoints(crops, config, clutter, progress)
     rng = np.random.default_rng(config.seed)
-    k = int(min(config.codebook_size, max(1, n // 4)))
-    sample = descriptors
-    if n > config.kmeans_sample:
-        sample = descriptors[rng.choice(n, config.kmeans_sample, replace=False)]
-    key = jax.random.key(config.seed)
-    centres = kmeans(key, jnp.asarray(sample), k, max_iter=config.kmeans_iterations).centres
-    labels, _ = nearest_centres(jnp.asarray(descriptors), centres)
+    codebook = learn_codebook(keypoints.descriptors, config, rng)
+    labels, _ = nearest_centres(jnp.asarray(keypoints.descriptors), codebook)
     labels = np.asarray(labels)
-    counts_all = np.bincount(labels, minlength=k)
-
-    weights = np.ones(k)
-    if backgrounds:
-        neg = _negative_descriptors(backgrounds, config)
-        if neg.shape[0] > 0:
-            neg_labels, _ = nearest_centres(jnp.asarray(neg), centres)
-            neg_counts = np.bincount(np.asarray(neg_labels), minlength=k)
-            f_pos = counts_all / n
-            f_neg = neg_counts / neg.shape[0]
-            denom = f_pos + config.negative_strength * f_neg
-            weights = np.where(denom > 0, f_pos / np.where(denom > 0, denom, 1.0), 0.0)
-
-    o = int(min(config.max_occurrences, max(1, counts_all.max())))
-    occ_boxes = np.zeros((k, o, 4))
-    occ_scales = np.ones((k, o))
-    occ_offsets = np.zeros((k, o, 2))
-    occ_angles = np.zeros((k, o))
-    occ_outlines = np.zeros((k, o), np.int64)
-    occ_counts = np.zeros(k, np.int64)
-    order = np.argsort(labels, kind="stable")
-    starts = np.concatenate([[0], np.cumsum(counts_all)])
-    for e in range(k):
-        idx = order[starts[e] : starts[e + 1]]
-        if idx.size > o:
-            idx = rng.choice(idx, o, replace=False)
-        occ_boxes[e, : idx.size] = rel_boxes[idx]
-        occ_scales[e, : idx.size] = scales[idx]
-        occ_offsets[e, : idx.size] = offsets[idx]
-        occ_angles[e, : idx.size] = angles[idx]
-        occ_outlines[e, : idx.size] = outline_ids[idx]
-        occ_counts[e] = idx.size
+    k = codebook.shape[0]
+    weights = word_weights(codebook, labels, backgrounds, config)
+    occ = occurrences(keypoints, labels, k, config, rng)
     dtype = jnp.result_type(float)
     return AISMModel(
-        codebook=jnp.asarray(centres, jnp.float32),
+        codebook=jnp.asarray(codebook, jnp.float32),
         entry_weights=jnp.asarray(weights, dtype),
-        occurrence_boxes=jnp.asarray(occ_boxes, dtype),
-        occurrence_scales=jnp.asarray(occ_scales, dtype),
-        occurrence_offsets=jnp.asarray(occ_offsets, dtype),
-        occurrence_angles=jnp.asarray(occ_angles, dtype),
-        occurrence_outlines=jnp.asarray(occ_outlines, jnp.int32).astype(int),
-        outlines=jnp.asarray(outline_array, dtype),
-        occurrence_counts=jnp.asarray(occ_counts, jnp.int32).astype(int),
-        object_size=float(np.median(sizes)),
-        n_views=len(sizes),
+        occurrence_boxes=jnp.asarray(occ.boxes, dtype),
+        occurrence_scales=jnp.asarray(occ.scales, dtype),
+        occurrence_offsets=jnp.asarray(occ.offsets, dtype),
+        occurrence_angles=jnp.asarray(occ.angles, dtype),
+        occurrence_outlines=jnp.asarray(occ.outlines, jnp.int32).astype(int),
+        outlines=jnp.asarray(keypoints.outlines, dtype),
+        occurrence_counts=jnp.asarray(occ.counts, jnp.int32).astype(int),
+        object_size=float(np.median(keypoints.sizes)),
+        n_views=len(keypoints.sizes),
         config=config,
     )
 
