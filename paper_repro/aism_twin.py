@@ -65,7 +65,13 @@ from xrayjax.detection import (
     train_aism,
 )
 from xrayjax.evaluation import evaluate, format_table, iou_matrix
-from xrayjax.pipelines import clutter_crops, good_views, twin_recipe, twin_reference_poses
+from xrayjax.pipelines import (
+    clutter_crops,
+    good_views,
+    recipe_path,
+    twin_recipe,
+    twin_reference_poses,
+)
 
 THETAS = (0.3, 0.4, 0.5)
 RESULTS = pathlib.Path(__file__).resolve().parent / "results"
@@ -81,6 +87,7 @@ MIN_SEPARATION_DEG = 60.0
 # active_twin.py and `xrayjax demo`; chosen on this script's development bags (the figures are
 # in the recipe files' [development] tables).
 RECIPE = {kind: twin_recipe(kind) for kind in sim.THREATS}
+RECIPE_PATHS = {kind: recipe_path(f"twin-{kind}") for kind in sim.THREATS}
 # Boxes moved towards the extent of their supporting keypoints (`keypoint_box_weight`): the
 # mean of the votes' boxes mixes the rotated training views and is too square. Mean IoU of
 # the handgun's 16 true detections on the development bags' good-pose views: 0.663 / 0.680 /
@@ -401,6 +408,7 @@ def main(argv=None) -> int:
     log(f"{len(negatives)} negative and {len(calibration)} calibration views")
     report: dict = {
         "package_versions": xrayjax.package_versions(),
+        "recipes": {k: f"recipes/{pathlib.Path(RECIPE_PATHS[k]).name}" for k in sim.THREATS},
         "textures": source,
         "small": bool(args.small),
         "rig": {"image_shape": list(rig.image_shape), "binning": rig.binning},
@@ -435,7 +443,9 @@ def main(argv=None) -> int:
         f"{VIEWS_PER_CLASS} of lowest (bad pose, near edge-on), at least "
         f"{MIN_SEPARATION_DEG:.0f} degrees apart, are scored; score threshold: the one of best "
         "F1 on development bags and threat-free views; "
-        f"{'--small run; ' if args.small else ''}runtime {report['runtime_s']:.0f} s.",
+        f"{'--small run; ' if args.small else ''}runtime {report['runtime_s']:.0f} s. Recipes: "
+        + ", ".join(f"`{r}`" for r in report["recipes"].values())
+        + ".",
         "",
         format_table(tables),
         "| threat | score threshold | visibility good (mean, range) | visibility bad (mean, range) "
