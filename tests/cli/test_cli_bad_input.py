@@ -356,7 +356,7 @@ def test_detect_out_replaced_atomically_or_kept_on_interrupt(inputs, tmp_path, c
 
     monkeypatch.setattr("os.fsync", interrupted)
     assert main([*args, "--threshold", "0", "--out", str(figure)]) == 130
-    assert capsys.readouterr().err.strip().endswith("interrupted (no output was left half-written)")
+    assert capsys.readouterr().err.strip().startswith("xrayjax detect: interrupted (each output")
     assert figure.read_bytes() == first and not _partials(tmp_path)
 
 

@@ -102,7 +102,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         if args.debug:
             raise
-        print(f"{prog}: interrupted (no output was left half-written)", file=sys.stderr)
+        print(
+            f"{prog}: interrupted (each output file is replaced only when complete; a series "
+            "being written stays marked incomplete)",
+            file=sys.stderr,
+        )
         return EXIT_INTERRUPTED
     except SystemExit as stop:
         # A command that stops with a message (`raise SystemExit("--flag: ...")`).
