@@ -59,10 +59,11 @@ def test_iou_matrix_against_loop_and_empty():
 def test_box_overlaps_equal_iou_matrix_and_give_the_covered_shares():
     rng = np.random.default_rng(1)
     xy = rng.uniform(0, 20, (40, 2))
-    a = np.concatenate([xy, xy + rng.uniform(-2, 15, (40, 2))], axis=1)  # some empty boxes
-    a[::5] = a[1]  # identical boxes
+    a = np.concatenate([xy, xy + np.maximum(rng.uniform(-2, 15, (40, 2)), 0)], axis=1)
+    a[::5] = a[1]  # identical boxes; the clipped sizes above give some empty ones
     xy = rng.uniform(0, 20, (30, 2))
-    b = np.concatenate([xy, xy + rng.uniform(-2, 15, (30, 2))], axis=1)
+    b = np.concatenate([xy, xy + np.maximum(rng.uniform(-2, 15, (30, 2)), 0)], axis=1)
+    assert np.any(a[:, 2] == a[:, 0]) and np.any(b[:, 3] == b[:, 1])
     out = box_overlaps(a, b)
     assert out.iou.shape == out.covered_a.shape == out.covered_b.shape == (40, 30)
     np.testing.assert_array_equal(out.iou, np.asarray(iou_matrix(a, b)))  # float64 here
@@ -129,7 +130,7 @@ def test_match_errors():
         match_detections(np.zeros((2, 4)), [1.0], np.zeros((1, 4)), 0.5)
     with pytest.raises(ValueError, match="theta"):
         match_detections(np.zeros((1, 4)), [1.0], np.zeros((1, 4)), 1.5)
-    with pytest.raises(ValueError, match="non-finite"):
+    with pytest.raises(ValueError, match="boxes: expected finite boxes"):
         match_detections(np.array([[0.0, 0, np.nan, 1]]), [1.0], np.zeros((1, 4)), 0.5)
 
 

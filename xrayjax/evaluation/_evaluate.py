@@ -5,7 +5,13 @@ from typing import Any
 
 import numpy as np
 
-from ._matching import PrecisionRecall, match_detections, precision_recall_f1
+from ._matching import (
+    PrecisionRecall,
+    check_boxes,
+    check_scores,
+    match_detections,
+    precision_recall_f1,
+)
 
 
 class EvaluationTable:
@@ -61,14 +67,19 @@ class EvaluationTable:
         return f"EvaluationTable({cells}; N_p={self.n_objects}, images={self.n_images})"
 
 
-def _boxes_scores(item: Any) -> tuple[np.ndarray, np.ndarray]:
+def _boxes_scores(item: Any, name: str) -> tuple[np.ndarray, np.ndarray]:
     if hasattr(item, "boxes") and hasattr(item, "scores"):
         boxes, scores = item.boxes, item.scores
     else:
-        boxes, scores = item
-    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
-    scores = np.asarray(scores, dtype=np.float64).reshape(-1)
-    return boxes, scores
+        try:
+            boxes, scores = item
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"{name}: expected an object with boxes and scores or a pair (boxes, scores), "
+                f"got {type(item).__name__}"
+            ) from None
+    boxes = check_boxes(boxes, f"{name} boxes")
+    return boxes, check_scores(scores, f"{name} scores", boxes.shape[0])
 
 
 def evaluate(
@@ -89,6 +100,10 @@ def evaluate(
     - `gt_per_image`: one `(G, 4)` array of ground-truth boxes per image (G may be 0).
     - `thetas`: the overlap thresholds.
 
+    Every box must be finite with `x1 <= x2` and `y1 <= y2` and of shape `(K, 4)` (an empty
+    array stands for no box), every score finite, every theta in [0, 1): anything else is a
+    `ValueError` naming the image and the argument (a box with `x2 < x1` is not a miss).
+
     **Returns:**
 
     An `EvaluationTable` (`table[0.5].f1`, `table.precision`, ...); format it with
@@ -102,8 +117,13 @@ def evaluate(
     thetas = tuple(float(t) for t in thetas)
     if not thetas:
         raise ValueError("thetas: expected at least one overlap threshold")
-    dets = [_boxes_scores(d) for d in detections_per_image]
-    gts = [np.asarray(g, dtype=np.float64).reshape(-1, 4) for g in gt_per_image]
+    for theta in thetas:
+        if not 0.0 <= theta < 1.0:
+            raise ValueError(f"thetas: expected overlap thresholds in [0, 1), got {theta}")
+    dets = [
+        _boxes_scores(d, f"detections_per_image[{i}]") for i, d in enumerate(detections_per_image)
+    ]
+    gts = [check_boxes(g, f"gt_per_image[{i}]") for i, g in enumerate(gt_per_image)]
     n_objects = sum(g.shape[0] for g in gts)
     results = []
     for theta in thetas:

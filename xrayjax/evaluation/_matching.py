@@ -5,18 +5,33 @@ from typing import Any, NamedTuple
 import numpy as np
 from jaxtyping import ArrayLike, Bool, Float, Int, Real
 
-from ._iou import iou_matrix
+from ._iou import check_host_boxes, iou_matrix
 
 
-def _boxes(x: Any, name: str) -> np.ndarray:
+def check_boxes(x: Any, name: str) -> np.ndarray:
+    """`x` as `(N, 4)` float64 boxes, or a `ValueError` naming `name`: any empty array is
+    `(0, 4)`; other shapes, NaN or inf, and `x2 < x1` or `y2 < y1` are errors."""
     a = np.asarray(x, dtype=np.float64)
     if a.size == 0:
         return np.zeros((0, 4))
     if a.ndim != 2 or a.shape[1] != 4:
         raise ValueError(f"{name}: expected shape (N, 4) boxes (x1, y1, x2, y2), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name}: boxes contain non-finite values")
+    check_host_boxes(a, name)
     return a
+
+
+def check_scores(x: Any, name: str, n: int) -> np.ndarray:
+    """`x` as `(n,)` float64 finite scores, or a `ValueError` naming `name`."""
+    s = np.asarray(x, dtype=np.float64)
+    if s.size == 0 and n == 0:
+        return np.zeros(0)
+    if s.ndim != 1 or s.shape[0] != n:
+        raise ValueError(f"{name}: expected {n} scores (one per box), got shape {s.shape}")
+    bad = ~np.isfinite(s)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ValueError(f"{name}: expected finite scores, entry {i} is {s[i]}")
+    return s
 
 
 class Matching(NamedTuple):
@@ -60,15 +75,16 @@ def match_detections(
     - `gt_boxes`: `(G, 4)` ground-truth boxes; `G` may be 0.
     - `theta`: overlap threshold (the paper uses 0.3, 0.4, 0.5).
 
+    Boxes must be finite with `x1 <= x2` and `y1 <= y2`, scores finite: anything else is a
+    `ValueError` naming the argument.
+
     **Returns:**
 
     A `Matching` with `is_true`, `gt_index`, `overlap`, in the order of `boxes`.
     """
-    det = _boxes(boxes, "boxes")
-    gt = _boxes(gt_boxes, "gt_boxes")
-    sc = np.asarray(scores, dtype=np.float64).reshape(-1)
-    if sc.shape[0] != det.shape[0]:
-        raise ValueError(f"scores: expected {det.shape[0]} scores (one per box), got {sc.shape[0]}")
+    det = check_boxes(boxes, "boxes")
+    gt = check_boxes(gt_boxes, "gt_boxes")
+    sc = check_scores(scores, "scores", det.shape[0])
     if not 0.0 <= theta < 1.0:
         raise ValueError(f"theta: expected an overlap threshold in [0, 1), got {theta}")
     k = det.shape[0]
