@@ -211,18 +211,21 @@ def _nearest(positions: np.ndarray, current: float, target: float) -> int:
     return int(np.lexsort((np.arange(positions.size), turn, distance))[0])
 
 
+# The centres come from `_check_view` (finite on the host), so the points' finiteness
+# checks are left out of these per-step calls (`check=False`).
 @jax.jit
 def _epipolar_distances(P_a, P_b, m_a, ms_b):
     """eq. 5: distances in view b of `ms_b` `(N, 2)` to the epipolar line of `m_a`."""
     F = xg.fundamental_from_projections(P_a, P_b)
-    return jax.vmap(xg.epipolar_distance, in_axes=(None, None, 0))(F, m_a, ms_b)
+    d0 = jax.vmap(lambda m_b: xg.epipolar_distance(F, m_a, m_b, check=False))
+    return d0(ms_b)
 
 
 @jax.jit
 def _transfer_distances(P_a, P_b, P_c, m_a, m_b, ms_c):
     """eq. 6: distances in view c of `ms_c` `(N, 2)` to the transfer of `(m_a, m_b)`."""
     T = xg.trifocal_from_projections(P_a, P_b, P_c)
-    x = xg.transfer_point(T, m_a, m_b)
+    x = xg.transfer_point(T, m_a, m_b, check=False)
     return jnp.sqrt(jnp.sum((ms_c - x[None, :]) ** 2, axis=-1))
 
 
