@@ -5,7 +5,8 @@ in JAX against a NumPy loop, in one run.
     python benchmarks/active.py            # 6 views x 20 detections, 100 states x 12 actions
     python benchmarks/active.py --small    # a quick run
 
-Prints medians (warm; the compile time separately) and the ratios against the baselines.
+Writes medians (warm; the compile time apart) and the ratios against the baselines to its
+section of benchmarks/README.md and to benchmarks/results/active.json (`--no-write`: print only).
 """
 
 import argparse
@@ -16,6 +17,8 @@ import jax
 import numpy as np
 
 jax.config.update("jax_enable_x64", True)
+
+import _report  # noqa: E402
 
 from xrayjax import (  # noqa: E402
     active,
@@ -97,7 +100,8 @@ def value_iteration_numpy(p, r, discount, tol=1e-10):
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--small", action="store_true")
+    parser.add_argument("--small", action="store_true", help="a quick run")
+    _report.add_arguments(parser)
     args = parser.parse_args(argv)
     views, dets = (4, 8) if args.small else (6, 20)
     states, actions = (20, 6) if args.small else (100, 12)
@@ -113,21 +117,47 @@ def main(argv=None) -> int:
         xs.append(np.r_[true, rng.uniform([0, 0], [672, 552], size=(dets - len(X), 2))])
     xs, valid = np.stack(xs), np.ones((views, dets), bool)
 
+    pairs = views * (views - 1) // 2
+    triples = len(list(itertools.combinations(range(views), 3)))
+    report = _report.Report(
+        "active",
+        "Active vision (`benchmarks/active.py`)",
+        f"The jitted multi-view consistency (`multiview_consistency`: d0, eq. 5, over all {pairs} "
+        f"view pairs and d1, eq. 6, over all {triples} triples of {views} views x {dets} "
+        "detections) against NumPy (the baseline: F and T of every pair / triple from the closed "
+        "forms, distances vectorised over the detections, loops over the views), and "
+        f"`value_iteration` ({states} states x {actions} actions, discount 0.9, tolerance 1e-10) "
+        f"against a NumPy loop of the same sweeps. float64; medians of {repeat} warm calls "
+        f"(NumPy: {max(3, repeat // 4)}), the compile time apart.",
+        args.small,
+        argv=None if argv is None else ["benchmarks/active.py", *argv],
+    )
+
     t0 = time.perf_counter()
     jax.block_until_ready(active.multiview_consistency(Ps, xs, valid, 3.0, 5.0).keep)
     compile_s = time.perf_counter() - t0
     t_jax = median_time(lambda: active.multiview_consistency(Ps, xs, valid, 3.0, 5.0).keep, repeat)
     keep = np.asarray(active.multiview_consistency(Ps, xs, valid, 3.0, 5.0).keep)
     t_np = median_time(lambda: consistency_numpy(Ps, xs, valid, 3.0, 5.0), max(3, repeat // 4))
-    same = np.array_equal(keep, consistency_numpy(Ps, xs, valid, 3.0, 5.0))
-    print(
-        f"multiview_consistency, {views} views x {dets} detections "
-        f"({views * (views - 1) // 2} pairs, {len(list(itertools.combinations(range(views), 3)))} triples):"
-    )
-    print(f"  xrayjax (jit)      {1e3 * t_jax:9.2f} ms   (compile {compile_s:.1f} s)")
-    print(
-        f"  NumPy, view loops  {1e3 * t_np:9.2f} ms   ratio {t_np / t_jax:6.1f}x   same answer: {same}"
-    )
+    same = bool(np.array_equal(keep, consistency_numpy(Ps, xs, valid, 3.0, 5.0)))
+    rows = [
+        [
+            f"`multiview_consistency`, {views} views x {dets} detections",
+            f"{1e3 * t_jax:.2f} ms (compile {compile_s:.1f} s)",
+            f"{1e3 * t_np:.1f} ms",
+            f"{t_np / t_jax:.1f}x",
+            "same kept detections" if same else "DIFFERENT kept detections",
+        ]
+    ]
+    report.figures["multiview_consistency"] = {
+        "views": views,
+        "detections": dets,
+        "jax_s": t_jax,
+        "compile_s": compile_s,
+        "numpy_s": t_np,
+        "ratio": t_np / t_jax,
+        "same_answer": same,
+    }
 
     p = rng.random((states, actions, states)) ** 4
     p /= p.sum(-1, keepdims=True)
@@ -137,14 +167,33 @@ def main(argv=None) -> int:
     compile_s = time.perf_counter() - t0
     t_jax = median_time(lambda: active.value_iteration(p, r, 0.9).q, repeat)
     t_np = median_time(lambda: value_iteration_numpy(p, r, 0.9), max(3, repeat // 4))
-    err = np.max(
-        np.abs(np.asarray(active.value_iteration(p, r, 0.9).q) - value_iteration_numpy(p, r, 0.9))
+    err = float(
+        np.max(
+            np.abs(
+                np.asarray(active.value_iteration(p, r, 0.9).q) - value_iteration_numpy(p, r, 0.9)
+            )
+        )
     )
-    print(f"value_iteration, {states} states x {actions} actions, discount 0.9:")
-    print(f"  xrayjax (jit)      {1e3 * t_jax:9.2f} ms   (compile {compile_s:.1f} s)")
-    print(
-        f"  NumPy loop         {1e3 * t_np:9.2f} ms   ratio {t_np / t_jax:6.1f}x   max |dQ| {err:.1e}"
+    rows.append(
+        [
+            f"`value_iteration`, {states} states x {actions} actions",
+            f"{1e3 * t_jax:.2f} ms (compile {compile_s:.1f} s)",
+            f"{1e3 * t_np:.1f} ms",
+            f"{t_np / t_jax:.1f}x",
+            f"max difference of Q {err:.1e}",
+        ]
     )
+    report.figures["value_iteration"] = {
+        "states": states,
+        "actions": actions,
+        "jax_s": t_jax,
+        "compile_s": compile_s,
+        "numpy_s": t_np,
+        "ratio": t_np / t_jax,
+        "max_abs_diff_q": err,
+    }
+    report.table(None, ["task", "xrayjax (jit)", "NumPy (baseline)", "ratio", "agreement"], rows)
+    report.write(not args.no_write)
     return 0
 
 

@@ -7,8 +7,9 @@ differences and by jax.jacfwd) and against cv2.calibrateCamera on the pinhole sp
     python benchmarks/calibration.py --small      # 6 views x 20 markers, fewer repeats
     python benchmarks/calibration.py --ablation   # also: the solver settings one at a time
 
-Prints cold (first call, compilation included) and warm (median) times and the final RMS
-reprojection error of each method side by side.
+Writes cold (first call, compilation included) and warm (median) times and the final RMS
+reprojection error of each method side by side to its sections of benchmarks/README.md and to
+benchmarks/results/calibration*.json (`--no-write`: print only).
 """
 
 import argparse
@@ -24,6 +25,7 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
+import _report  # noqa: E402
 import cv2  # noqa: E402
 import equinox as eqx  # noqa: E402
 import lineax as lx  # noqa: E402
@@ -88,16 +90,43 @@ def optimistix_solve(solver, fn=rig_residuals, jac="fwd"):
     return solve
 
 
-def main():
+PACKAGES = ("scipy", "optimistix", "lineax", "equinox")
+
+
+def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--small", action="store_true", help="a quick run")
     parser.add_argument("--ablation", action="store_true", help="solver settings one at a time")
-    cli = parser.parse_args()
+    _report.add_arguments(parser)
+    cli = parser.parse_args(argv)
     small = cli.small or os.environ.get("XRAYJAX_SMALL") == "1"
+    argv = None if argv is None else ["benchmarks/calibration.py", *argv]
     n_views, n_markers, repeat = (6, 20, 5) if small else (18, 50, 15)
+    report = _report.Report(
+        "calibration",
+        "Calibration (`benchmarks/calibration.py`)",
+        f"Joint fit of one stage rig (intrinsics, stage-to-source pose, stage axis and its "
+        f"position, one angle offset per view: {12 + n_views} parameters) to {n_views} views x "
+        f"{n_markers} markers of the twin's rig (0.1 px noise, per-view angle errors of 0.2 "
+        "degrees), all from the same per-view DLT start. `calibrate_rig` is the whole public "
+        "call (input checks, batched DLT start, whitened-Jacobian preconditioning, "
+        "Levenberg-Marquardt, covariance and summaries); the other rows solve the same whitened "
+        "residuals (`rig_problem`) from the same start: the optimistix solver of "
+        "`calibrate_rig` alone (`rig_solver`), the stock `optx.LevenbergMarquardt` "
+        "(`rtol = atol = 1e-8`, `jacfwd` through every point), and "
+        '`scipy.optimize.least_squares(method="lm")` at its default tolerances with finite '
+        "differences, with a jitted `jax.jacfwd` Jacobian (the baseline of the ratios) and with "
+        "the structured Jacobian of `calibrate_rig` (`rig_jacobian`). `cv2.calibrateCamera` "
+        f"fits the pinhole special case with a free pose per view (6 x {n_views} + 3 "
+        "parameters, from a 1% / 5 px perturbed K), so its RMS is lower by construction. Warm "
+        f"times are medians of {repeat} runs interleaved across the methods; cold includes "
+        "compilation (after the script's set-up has compiled the shared pieces). One BLAS "
+        "thread (`OPENBLAS_NUM_THREADS=1`).",
+        small,
+        extra_packages=PACKAGES,
+        argv=argv,
+    )
     twin, X, gammas, xs = problem(n_views, n_markers)
-    print(f"{n_views} views x {n_markers} markers, noise 0.1 px; medians of {repeat} warm runs")
-    print(f"load average at the start: {os.getloadavg()[0]:.2f} (1 min)")
 
     # the public function from its own DLT start; the others solve the same whitened
     # problem (rig_problem: calibrate_rig's) from the same (DLT) start
@@ -147,19 +176,15 @@ def main():
         )
 
     rows = {
-        "xrayjax calibrate_rig (whole call: checks, DLT start, fit, covariance)": lambda: (
-            jax.block_until_ready(calibrate_rig(xs, gammas, X))
+        "xrayjax `calibrate_rig` (whole call)": lambda: jax.block_until_ready(
+            calibrate_rig(xs, gammas, X)
         ),
-        "optimistix LM of calibrate_rig alone (same residuals and start)": lambda: (
-            jax.block_until_ready(lm(q0, prob))
-        ),
-        "optimistix LevenbergMarquardt, stock (rtol = atol = 1e-8, jacfwd)": lambda: (
-            jax.block_until_ready(stock(q0, prob))
-        ),
+        "optimistix LM of `calibrate_rig` alone": lambda: jax.block_until_ready(lm(q0, prob)),
+        "`optx.LevenbergMarquardt`, stock": lambda: jax.block_until_ready(stock(q0, prob)),
         "scipy lm, finite-difference Jacobian": scipy_lm(None),
-        "scipy lm, jax.jacfwd Jacobian (baseline)": scipy_lm(jacfwd),
-        "scipy lm, structured Jacobian of calibrate_rig": scipy_lm(structured),
-        "cv2.calibrateCamera (pinhole, pose per view)": opencv,
+        "scipy lm, `jax.jacfwd` Jacobian (baseline)": scipy_lm(jacfwd),
+        "scipy lm, structured Jacobian of `calibrate_rig`": scipy_lm(structured),
+        "`cv2.calibrateCamera` (pinhole, pose per view)": opencv,
     }
     names = list(rows)
     out, cold, warm = run_all(rows, repeat)
@@ -174,32 +199,70 @@ def main():
         cv2.projectPoints(X, r, t, K, dist)[0].reshape(-1, 2) - x
         for r, t, x in zip(rvecs, tvecs, xs, strict=True)
     ]
-    final[names[6]] = (rms(np.concatenate(errors)), 0)
+    final[names[6]] = (rms(np.concatenate(errors)), None)
     base = warm[names[4]]
-    print()
-    print(
-        "| method | cold (s) | warm (ms) | speed vs scipy jacfwd | final RMS (px) | steps / nfev |"
-    )
-    print("|---|---|---|---|---|---|")
+    table = []
     for name in names:
         r, steps = final[name]
-        print(
-            f"| {name} | {cold[name]:.2f} | {1e3 * warm[name]:.1f} | {base / warm[name]:.2f}x "
-            f"| {r:.9f} | {steps} |"
+        table.append(
+            [
+                name,
+                f"{cold[name]:.2f}",
+                f"{1e3 * warm[name]:.1f}",
+                f"{base / warm[name]:.2f}x",
+                f"{r:.9f}",
+                "" if steps is None else str(steps),
+            ]
         )
-    print()
-    print(
-        f"RMS difference calibrate_rig - scipy (jacfwd): {final[names[0]][0] - final[names[4]][0]:.2e}"
-        " px. RMS is per point, sqrt(mean |residual|^2). cv2's pinhole model has more freedom "
-        "(6 pose parameters per view instead of one angle offset), so a lower RMS."
+        report.figures[name.replace("`", "")] = {
+            "cold_s": cold[name],
+            "warm_s": warm[name],
+            "speed_vs_scipy_jacfwd": base / warm[name],
+            "rms_px": r,
+            "steps_or_nfev": steps,
+        }
+    report.table(
+        None,
+        [
+            "method",
+            "cold (s)",
+            "warm (ms)",
+            "speed vs scipy jacfwd",
+            "final RMS (px)",
+            "steps / nfev",
+        ],
+        table,
     )
-    print(f"load average at the end: {os.getloadavg()[0]:.2f} (1 min)")
+    difference = final[names[0]][0] - final[names[4]][0]
+    report.figures["rms_calibrate_rig_minus_scipy_jacfwd_px"] = difference
+    whole, solver = base / warm[names[0]], base / warm[names[1]]
+    report.note(
+        f"Final RMS (per point, sqrt(mean |residual|^2)): `calibrate_rig` - scipy (jacfwd) = "
+        f"{difference:.1e} px. Target (warm time at most scipy's with the exact Jacobian, the "
+        f"same RMS): the solver alone {solver:.2f}x, the whole call {whole:.2f}x "
+        f"({'met' if solver >= 1 else 'not met'} by the solver, "
+        f"{'met' if whole >= 1 else 'not met'} by the whole call)."
+    )
+    report.write(not cli.no_write)
     if cli.ablation:
-        ablation(prob, q0, repeat, final[names[4]][0])
+        ablation(prob, q0, repeat, final[names[4]][0], small, argv, not cli.no_write)
+    return 0
 
 
-def ablation(prob, q0, repeat, reference):
+def ablation(prob, q0, repeat, reference, small, argv, write):
     """The optimistix solve with one setting changed at a time (same whitened problem)."""
+    report = _report.Report(
+        "calibration-ablation",
+        "Calibration: the solver's settings (`benchmarks/calibration.py --ablation`)",
+        "The optimistix solve of `calibrate_rig`'s whitened problem (as in the calibration "
+        "section, same views, start and repeats) with one setting changed at a time: first "
+        "damping, tolerances, the Jacobian (structured, `jacfwd` through every point, "
+        "`jacrev`), the linear solve, the trust-region variant. `RMS - scipy jacfwd` is "
+        "against scipy's fit with the exact Jacobian in the same run; step counts are exact.",
+        small,
+        extra_packages=PACKAGES,
+        argv=argv,
+    )
     variants = {
         "chosen: damping 1e-3, tol 1e-4, structured Jacobian, Cholesky": (
             rig_solver(1e-4, 1e-4),
@@ -237,18 +300,29 @@ def ablation(prob, q0, repeat, reference):
         solve = optimistix_solve(solver, fn, jac)
         rows[name] = lambda solve=solve: jax.block_until_ready(solve(q0, prob))
     out, cold, warm = run_all(rows, repeat)
-    print()
-    print("| optimistix variant | cold (s) | warm (ms) | steps | RMS - scipy jacfwd (px) |")
-    print("|---|---|---|---|---|")
+    table = []
     for name in rows:
         q, steps, result = out[name]
         r = rms(pointwise_rig_residuals(q, prob)) - reference
-        ok = "" if result == optx.RESULTS.successful else " (not converged)"
-        print(
-            f"| {name} | {cold[name]:.2f} | {1e3 * warm[name]:.1f} | {int(steps)}{ok} | {r:.1e} |"
+        converged = bool(result == optx.RESULTS.successful)
+        ok = "" if converged else " (not converged)"
+        table.append(
+            [name, f"{cold[name]:.2f}", f"{1e3 * warm[name]:.1f}", f"{int(steps)}{ok}", f"{r:.1e}"]
         )
-    print(f"load average at the end: {os.getloadavg()[0]:.2f} (1 min)")
+        report.figures[name] = {
+            "cold_s": cold[name],
+            "warm_s": warm[name],
+            "steps": int(steps),
+            "converged": converged,
+            "rms_minus_scipy_jacfwd_px": r,
+        }
+    report.table(
+        None,
+        ["optimistix variant", "cold (s)", "warm (ms)", "steps", "RMS - scipy jacfwd (px)"],
+        table,
+    )
+    report.write(write)
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

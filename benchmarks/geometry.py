@@ -4,17 +4,19 @@ Python loop like the reference MATLAB/Python toolboxes', in one run.
     python benchmarks/geometry.py            # 2000 x 2000 pairs, 200^3 triples
     python benchmarks/geometry.py --small    # a quick run
 
-Prints the median of repeated runs and the ratios against both baselines.
+Writes the medians of repeated runs and the ratios against both baselines to its section of
+benchmarks/README.md and to benchmarks/results/geometry.json (`--no-write`: print only).
 """
 
 import argparse
-import os
 import time
 
 import jax
 import numpy as np
 
 jax.config.update("jax_enable_x64", True)
+
+import _report  # noqa: E402
 
 from xrayjax import geometry as g  # noqa: E402
 
@@ -102,13 +104,55 @@ def trifocal_loop(T, a, b, c):
     return out
 
 
-def main():
+def _jitted_rows(fn, args, reference, repeat, t_np, t_loop):
+    """Rows of the jitted `fn` in float32 and float64, against the NumPy time `t_np` and
+    the loop time `t_loop`; figures keyed by dtype."""
+    rows, figures = [], {}
+    for dtype in (np.float32, np.float64):
+        typed = [np.asarray(v, dtype) for v in args]
+        jitted = jax.jit(fn)
+        jax.block_until_ready(jitted(*typed))
+        t = median_time(lambda jitted=jitted, typed=typed: jitted(*typed), repeat)
+        err = float(np.max(np.abs(np.asarray(jitted(*typed)) - reference)))
+        name = np.dtype(dtype).name
+        rows.append(
+            [
+                f"`{fn.__name__}` jit {name}",
+                f"{t * 1e3:.1f} ms",
+                f"{t_np / t:.1f}x",
+                f"{t_loop / t:.0f}x",
+                f"{err:.1e} px",
+            ]
+        )
+        figures[name] = {
+            "median_s": t,
+            "vs_numpy": t_np / t,
+            "vs_loop": t_loop / t,
+            "max_abs_diff_px": err,
+        }
+    return rows, figures
+
+
+def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--small", action="store_true", help="small sizes for a quick run")
     parser.add_argument("--repeat", type=int, default=7)
-    args = parser.parse_args()
+    _report.add_arguments(parser)
+    args = parser.parse_args(argv)
     n_pairs, n_triples = (400, 40) if args.small else (2000, 200)
     loop_pairs, loop_triples = (100, 12) if args.small else (200, 30)
+    report = _report.Report(
+        "geometry",
+        "Geometry (`benchmarks/geometry.py`)",
+        f"All-pairs epipolar distances (eq. 5) for {n_pairs} x {n_pairs} points and trifocal "
+        f"distances (eq. 6) for {n_triples}^3 triples, jitted (`jax.jit`), against NumPy-vectorised "
+        "code (the baseline) and a per-pair Python loop like the reference toolboxes' (timed once "
+        f"on a {loop_pairs}^2 / {loop_triples}^3 block and scaled by the number of pairs / "
+        f"triples). Medians of {args.repeat} runs. `max abs diff` is against the float64 NumPy "
+        "result.",
+        args.small,
+        argv=None if argv is None else ["benchmarks/geometry.py", *argv],
+    )
 
     rng = np.random.default_rng(0)
     P1, P2, P3 = cameras()
@@ -116,9 +160,8 @@ def main():
     xs = [np.asarray(g.project(P, X)) + rng.normal(scale=2, size=(len(X), 2)) for P in (P1, P2, P3)]
     F64 = np.asarray(g.fundamental_from_projections(P1, P2))
     T64 = np.asarray(g.trifocal_from_projections(P1, P2, P3))
-
-    print(f"machine: {os.cpu_count()} CPU cores, JAX {jax.__version__} on {jax.default_backend()}")
-    print(f"{'task':40s} {'median':>10s} {'vs NumPy':>10s} {'vs loop':>10s}")
+    columns = ["task", "median", "vs NumPy", "vs loop", "max abs diff"]
+    rows = []
 
     # Python loop: timed on a sub-block, scaled by the number of pairs (it is linear in them).
     a, b = xs[0][:n_pairs], xs[1][:n_pairs]
@@ -127,21 +170,31 @@ def main():
         median_time(lambda: epipolar_loop(F64, a[:loop_pairs], b[:loop_pairs]), 1)
         * (n_pairs / loop_pairs) ** 2
     )
-    ref = epipolar_numpy(F64, a, b)
-    print(
-        f"{'epipolar NumPy vectorised':40s} {t_np * 1e3:9.1f}ms {1.0:10.2f} {t_loop / t_np:10.1f}"
+    rows += [
+        [
+            "epipolar, NumPy vectorised (baseline)",
+            f"{t_np * 1e3:.1f} ms",
+            "1",
+            f"{t_loop / t_np:.0f}x",
+            "",
+        ],
+        ["epipolar, per-pair loop", f"{t_loop * 1e3:.0f} ms (extrapolated)", "", "1", ""],
+    ]
+    jitted, epipolar = _jitted_rows(
+        g.epipolar_distance_matrix,
+        (F64, a, b),
+        epipolar_numpy(F64, a, b),
+        args.repeat,
+        t_np,
+        t_loop,
     )
-    print(f"{'epipolar per-pair loop (extrapolated)':40s} {t_loop * 1e3:9.1f}ms")
-    for dtype in (np.float32, np.float64):
-        F, aa, bb = (np.asarray(v, dtype) for v in (F64, a, b))
-        fn = jax.jit(g.epipolar_distance_matrix)
-        jax.block_until_ready(fn(F, aa, bb))
-        t = median_time(lambda fn=fn, F=F, aa=aa, bb=bb: fn(F, aa, bb), args.repeat)
-        err = np.max(np.abs(np.asarray(fn(F, aa, bb)) - ref))
-        name = f"epipolar_distance_matrix jit {np.dtype(dtype).name} {n_pairs}^2"
-        print(
-            f"{name:40s} {t * 1e3:9.1f}ms {t_np / t:10.2f} {t_loop / t:10.1f}   max |diff| {err:.1e} px"
-        )
+    rows += jitted
+    report.figures["epipolar"] = {
+        "pairs": n_pairs,
+        "numpy_s": t_np,
+        "loop_s_extrapolated": t_loop,
+        **epipolar,
+    }
 
     a, b, c = xs[0][:n_triples], xs[1][:n_triples], xs[2][:n_triples]
     t_np = median_time(lambda: trifocal_numpy(T64, a, b, c), args.repeat)
@@ -151,22 +204,54 @@ def main():
         )
         * (n_triples / loop_triples) ** 3
     )
-    ref = trifocal_numpy(T64, a, b, c)
-    print(
-        f"{'trifocal NumPy vectorised':40s} {t_np * 1e3:9.1f}ms {1.0:10.2f} {t_loop / t_np:10.1f}"
+    rows += [
+        [
+            "trifocal, NumPy vectorised (baseline)",
+            f"{t_np * 1e3:.1f} ms",
+            "1",
+            f"{t_loop / t_np:.0f}x",
+            "",
+        ],
+        ["trifocal, per-triple loop", f"{t_loop * 1e3:.0f} ms (extrapolated)", "", "1", ""],
+    ]
+    jitted, trifocal = _jitted_rows(
+        g.trifocal_distance_tensor,
+        (T64, a, b, c),
+        trifocal_numpy(T64, a, b, c),
+        args.repeat,
+        t_np,
+        t_loop,
     )
-    print(f"{'trifocal per-triple loop (extrapolated)':40s} {t_loop * 1e3:9.1f}ms")
-    for dtype in (np.float32, np.float64):
-        T, aa, bb, cc = (np.asarray(v, dtype) for v in (T64, a, b, c))
-        fn = jax.jit(g.trifocal_distance_tensor)
-        jax.block_until_ready(fn(T, aa, bb, cc))
-        t = median_time(lambda fn=fn, T=T, aa=aa, bb=bb, cc=cc: fn(T, aa, bb, cc), args.repeat)
-        err = np.max(np.abs(np.asarray(fn(T, aa, bb, cc)) - ref))
-        name = f"trifocal_distance_tensor jit {np.dtype(dtype).name} {n_triples}^3"
-        print(
-            f"{name:40s} {t * 1e3:9.1f}ms {t_np / t:10.2f} {t_loop / t:10.1f}   max |diff| {err:.1e} px"
-        )
+    rows += jitted
+    report.figures["trifocal"] = {
+        "triples": n_triples,
+        "numpy_s": t_np,
+        "loop_s_extrapolated": t_loop,
+        **trifocal,
+    }
+    report.table(None, columns, rows)
+
+    met = [
+        f"{task} {dtype}"
+        for task in ("epipolar", "trifocal")
+        for dtype in ("float32", "float64")
+        if report.figures[task][dtype]["vs_numpy"] >= 1
+        and report.figures[task][dtype]["vs_loop"] >= 100
+    ]
+    missed = [
+        f"{task} {dtype}"
+        for task in ("epipolar", "trifocal")
+        for dtype in ("float32", "float64")
+        if f"{task} {dtype}" not in met
+    ]
+    report.note(
+        "Target: at least as fast as NumPy-vectorised and at least 100x the loop. "
+        + (f"Met by {', '.join(met)}." if met else "")
+        + (f" Not met by {', '.join(missed)}." if missed else "")
+    )
+    report.write(not args.no_write)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

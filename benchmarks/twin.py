@@ -3,13 +3,18 @@
 Renders the default bag (`make_bag`, procedural textures) with `xrayjax.sim.sequence` at the
 default binning (552 x 672) and one view at the detector's full 2208 x 2688 pixels, and the
 same line integrals with the NumPy implementation (`xrayjax.sim.line_integrals_numpy`, same
-windows, float64) on a few views, timing both in the same run. Prints compile time, warm medians and
-ratios. `--small` renders fewer, smaller views. `--realism` also compares default bags with
-the GDXray baggage scenes of `$XRAYJAX_GDXRAY` (a figure with GDXray images to outputs/,
-never committed, and docs/twin_realism.png: procedural twin bags and the statistics only);
-`--figure` writes docs/twin_sequence.png (twin images only).
+windows, float64) on a few views, timing both in the same run. `--small` renders fewer,
+smaller views. `--bags`: the first `render` call on several new bags (one compilation for all).
+`--realism` (after the timings) or `--realism-only`: default bags against the GDXray baggage
+scenes of `$XRAYJAX_GDXRAY` (statistics only; skipped without GDXray); with
+`--realism-figures` also a figure with GDXray images in outputs/ (never committed) and
+docs/twin_realism.png (procedural twin bags and the statistics only). `--figure` writes
+docs/twin_sequence.png (twin images only); `--fit-tone` fits `Rig.tone` to GDXray.
 
-    python benchmarks/twin.py [--small] [--realism | --realism-only] [--figure]
+Each benchmark writes its section of benchmarks/README.md (`twin`, `twin-bags`,
+`twin-realism`) and benchmarks/results/<section>.json (`--no-write`: print only).
+
+    python benchmarks/twin.py [--small] [--bags] [--realism | --realism-only] [--figure]
 """
 
 import argparse
@@ -18,6 +23,7 @@ import pathlib
 import statistics
 import time
 
+import _report
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -37,16 +43,33 @@ def _timed(fn, repeat):
     return out, times
 
 
-def benchmark(small: bool) -> None:
+def benchmark(small: bool, write: bool = True, argv=None) -> None:
     views = 12 if small else 180
     binning = 8 if small else 4
     numpy_views = 1 if small else 3
+    full_binning = 2 if small else 1
+    full_repeat = 2 if small else 3
     rig = sim.Rig(binning=binning)
+    full = sim.Rig(binning=full_binning)
+    rows, cols = rig.image_shape
+    fr, fc = full.image_shape
+    report = _report.Report(
+        "twin",
+        "Digital twin rendering (`benchmarks/twin.py`)",
+        'The default bag (`make_bag(jax.random.key(0), textures="procedural")`) rendered by '
+        "`xrayjax.sim` (float32, windowed `lax.scan` over objects, one jitted call per view) "
+        "against the NumPy implementation of the same line integrals (the baseline: "
+        "`xrayjax.sim.line_integrals_numpy`, float64, same windows). The sequence's NumPy time "
+        f"is extrapolated from the median of {numpy_views} views. Warm medians of 5 views "
+        f"({rows} x {cols}) and of {full_repeat} full views ({fr} x {fc}); the compile time "
+        "apart.",
+        small,
+        argv=argv,
+    )
     scene = sim.make_bag(jax.random.key(0), textures="procedural")
     members = sum(int(np.sum(np.asarray(g.density) != 0)) for g in scene.groups) + 1
     gammas = jnp.deg2rad(2.0 * jnp.arange(float(views)))
-    rows, cols = rig.image_shape
-    print(f"default bag: {members} objects in {len(scene.groups) + 1} groups; {rows} x {cols} px")
+    report.settings["Bag"] = f"{members} objects in {len(scene.groups) + 1} groups"
 
     t = time.perf_counter()
     jax.block_until_ready(sim.render(scene, rig, 0.0, jax.random.key(1), quantize=True))
@@ -65,51 +88,95 @@ def benchmark(small: bool) -> None:
         reference = line_integrals_numpy(scene, rig, float(g))
         np_times.append(time.perf_counter() - t)
     L = np.asarray(sim.line_integrals(scene, rig, gammas[numpy_views - 1]), np.float64)
-    err = np.abs(L - reference).max()
+    err = float(np.abs(L - reference).max())
     np_view = statistics.median(np_times)
     jax_view = statistics.median(per_view)
 
-    full = sim.Rig(binning=1 if not small else 2)
     t = time.perf_counter()
     jax.block_until_ready(sim.render(scene, full, 0.0))
     full_first = time.perf_counter() - t
-    _, full_times = _timed(lambda: sim.render(scene, full, 0.1), 2 if small else 3)
+    _, full_times = _timed(lambda: sim.render(scene, full, 0.1), full_repeat)
     t = time.perf_counter()
     line_integrals_numpy(scene, full, 0.1)
     full_np = time.perf_counter() - t
+    full_jax = statistics.median(full_times)
 
-    print()
-    print("| task | JAX (float32) | NumPy (float64) | ratio |")
-    print("|---|---|---|---|")
-    print(f"| compile (first view) | {compile_s:.1f} s | | |")
-    print(
-        f"| one {rows} x {cols} view, warm median | {1e3 * jax_view:.0f} ms | "
-        f"{1e3 * np_view:.0f} ms (median of {numpy_views}) | {np_view / jax_view:.1f}x |"
+    report.table(
+        None,
+        ["task", "JAX (float32)", "NumPy (float64, baseline)", "ratio"],
+        [
+            ["compile (first view)", f"{compile_s:.1f} s", "", ""],
+            [
+                f"one {rows} x {cols} view, warm median",
+                f"{1e3 * jax_view:.0f} ms",
+                f"{1e3 * np_view:.0f} ms (median of {numpy_views})",
+                f"{np_view / jax_view:.1f}x",
+            ],
+            [
+                f"{views} views, `sequence` (images, boxes, P)",
+                f"{seq_s:.1f} s wall, {seq_cpu:.1f} CPU-s",
+                f"{views * np_view:.0f} s (extrapolated)",
+                f"{views * np_view / seq_s:.1f}x",
+            ],
+            [
+                f"one {fr} x {fc} view, warm median",
+                f"{full_jax:.2f} s (first {full_first:.1f} s)",
+                f"{full_np:.1f} s",
+                f"{full_np / full_jax:.1f}x",
+            ],
+        ],
     )
-    print(
-        f"| {views} views `sequence` (incl. boxes, P) | {seq_s:.1f} s | "
-        f"{views * np_view:.0f} s (extrapolated) | {views * np_view / seq_s:.1f}x |"
+    report.figures = {
+        "objects": members,
+        "compile_s": compile_s,
+        "view": {"shape": [rows, cols], "jax_s": jax_view, "numpy_s": np_view},
+        "sequence": {
+            "views": views,
+            "wall_s": seq_s,
+            "cpu_s": seq_cpu,
+            "numpy_s_extrapolated": views * np_view,
+        },
+        "full_view": {
+            "shape": [fr, fc],
+            "jax_s": full_jax,
+            "jax_first_s": full_first,
+            "numpy_s": full_np,
+        },
+        "max_abs_diff_line_integral": err,
+        "max_line_integral": float(reference.max()),
+    }
+    target = (
+        f"Target (180 views within 30 s on 2 cores, at least 5x NumPy): "
+        f"{seq_cpu:.1f} CPU-s and {seq_s:.1f} s wall for the {views} views, "
+        f"{views * np_view / seq_s:.1f}x NumPy."
+        if not small
+        else "The 180-view target (30 s on 2 cores, 5x NumPy) is judged on the full run."
     )
-    fr, fc = full.image_shape
-    print(
-        f"| one {fr} x {fc} view, warm median | {statistics.median(full_times):.2f} s "
-        f"(first {full_first:.1f} s) | {full_np:.1f} s | "
-        f"{full_np / statistics.median(full_times):.1f}x |"
+    report.note(
+        f"max |JAX float32 - NumPy float64| line integral: {err:.1e} (largest value "
+        f"{reference.max():.1f}). The {views}-view sequence kept {seq_cpu / seq_s:.2f} cores "
+        f"busy on average. {target}"
     )
-    print(
-        f"\nmax |JAX float32 - NumPy float64| line integral: {err:.2e} (max {reference.max():.1f})"
-    )
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(
-        f"{views}-view sequence used {seq_cpu:.1f} CPU-seconds ({seq_cpu / seq_s:.2f} cores busy "
-        f"on average); 1-minute load average at the end: {load:.1f} on {os.cpu_count()} cores"
-    )
+    report.write(write)
     del boxes, P
 
 
-def bags(n_bags: int = 5, small: bool = False) -> None:
-    """First-call time of `render` on `n_bags` different default bags (one compile expected)."""
+def bags(n_bags: int = 5, small: bool = False, write: bool = True, argv=None) -> None:
+    """First-call time of `render` on `n_bags + 1` different default bags (one compile
+    expected: bags share `sim.BAG_LAYOUT`)."""
     rig = sim.Rig(binning=8 if small else 4)
+    rows, cols = rig.image_shape
+    report = _report.Report(
+        "twin-bags",
+        "Digital twin: one compilation for every bag (`benchmarks/twin.py --bags`)",
+        f"The first `render` call ({rows} x {cols}, noise, uint8) on {n_bags + 1} different "
+        'default bags (`make_bag(jax.random.key(200 + i), textures="procedural")`), one '
+        "after the other in one process. Bags are built on a fixed group layout "
+        "(`xrayjax.sim.BAG_LAYOUT`), so only the first call compiles; the baseline is that "
+        "first call.",
+        small,
+        argv=argv,
+    )
     scenes = [
         sim.make_bag(jax.random.key(200 + i), textures="procedural") for i in range(n_bags + 1)
     ]
@@ -119,14 +186,26 @@ def bags(n_bags: int = 5, small: bool = False) -> None:
         jax.block_until_ready(sim.render(scene, rig, 0.3, jax.random.key(1), quantize=True))
         first.append(time.perf_counter() - t)
     _, warm = _timed(lambda: sim.render(scenes[-1], rig, 0.4, jax.random.key(1)), 3)
-    rows, cols = rig.image_shape
-    print(f"\n| {n_bags + 1} default bags, {rows} x {cols}, first `render` call per bag | s |")
-    print("|---|---|")
-    print(f"| bag 1 (compile) | {first[0]:.2f} |")
+    later = statistics.median(first[1:])
+    table = [["bag 1 (includes compilation; baseline)", f"{first[0]:.2f}", "1"]]
     for i, t in enumerate(first[1:], 2):
-        print(f"| bag {i} (new bag, same config) | {t:.2f} |")
-    print(f"| median of bags 2-{n_bags + 1} | {statistics.median(first[1:]):.2f} |")
-    print(f"| warm view of the last bag, median of 3 | {statistics.median(warm):.2f} |")
+        table.append([f"bag {i} (new bag, same configuration)", f"{t:.2f}", f"{t / first[0]:.3f}"])
+    table.append([f"median of bags 2-{n_bags + 1}", f"{later:.2f}", f"{later / first[0]:.3f}"])
+    table.append(
+        [
+            "warm view of the last bag, median of 3",
+            f"{statistics.median(warm):.2f}",
+            f"{statistics.median(warm) / first[0]:.3f}",
+        ]
+    )
+    report.table(None, ["first `render` call", "s", "vs bag 1"], table)
+    report.figures = {
+        "shape": [rows, cols],
+        "first_call_s": first,
+        "median_later_s": later,
+        "warm_s": statistics.median(warm),
+    }
+    report.write(write)
 
 
 def _real_scenes():
@@ -200,11 +279,28 @@ def fit_tone(n_bags: int = 16, rounds: int = 2) -> None:
         print("tone =", ", ".join(f"{t:.3f}" for t in tone))
 
 
-def realism(n_bags: int = 6) -> None:
+def realism(n_bags: int = 6, small: bool = False, write=True, argv=None, figures=False):
     real = _real_scenes()
     if real is None:
-        print("realism: XRAYJAX_GDXRAY not set; skipped")
+        print(
+            "realism: XRAYJAX_GDXRAY is not set (or not a folder): the comparison with GDXray "
+            "is skipped; the twin-realism section is left as it is"
+        )
         return
+    report = _report.Report(
+        "twin-realism",
+        "Digital twin: realism against GDXray (`benchmarks/twin.py --realism-only`)",
+        "Statistics of the bag region (`xrayjax.sim.bag_statistics`) of the GDXray baggage "
+        "scenes in `XRAYJAX_GDXRAY` (the baseline; one image per series, single-object series "
+        f"left out, large ones resized to 672 x 552) and of {n_bags} held-out twin bags of each "
+        "kind (seeds 100 on, 552 x 672, noise on; procedural and GDXray-derived textures). "
+        "Keypoints are OpenCV SIFT per 10^4 bag pixels with the image rescaled so that the "
+        'square root of the bag area is 400 px ("native": at the image\'s own size); '
+        "histograms of 16 bins of 16 gray levels, each the mean over images of the share of "
+        "bag pixels; intersection 1 = identical. Only numbers of GDXray images are written.",
+        small,
+        argv=argv,
+    )
     rig = sim.Rig()
     twin = []
     for seed in range(n_bags):
@@ -226,10 +322,6 @@ def realism(n_bags: int = 6) -> None:
         "keypoints_per_10k",
         "keypoints_per_10k_native",
     )
-    print("\n| image | " + " | ".join(keys) + " |")
-    print("|---|" + "---|" * len(keys))
-    for name, st in rows:
-        print(f"| {name} | " + " | ".join(f"{st[k]:.3g}" for k in keys) + " |")
 
     def mean_of(prefix):
         sel = [st for name, st in rows if name.startswith(prefix)]
@@ -240,31 +332,69 @@ def realism(n_bags: int = 6) -> None:
         "twin procedural": mean_of("twin procedural"),
         "twin gdxray": mean_of("twin gdxray"),
     }
-    print("\n| set | " + " | ".join(keys) + " | histogram intersection with GDXray |")
-    print("|---|" + "---|" * (len(keys) + 1))
+    report.settings["GDXray scenes"] = ", ".join(name for name, _ in real)
     ref = groups["GDXray"]["histogram"]
-    for name, st in groups.items():
-        inter = np.minimum(st["histogram"], ref).sum()
-        print(f"| {name} | " + " | ".join(f"{st[k]:.3g}" for k in keys) + f" | {inter:.3f} |")
     width = 256 // HISTOGRAM_BINS
-    print(f"\nhistograms ({HISTOGRAM_BINS} bins of {width} gray levels, share of bag pixels):")
-    for name, st in groups.items():
-        print(f"  {name:16s}", " ".join(f"{v:.3f}" for v in st["histogram"]))
-    print("\n| set | " + " | ".join(f"{width * i}-{width * (i + 1)}" for i in range(16)) + " |")
-    print("|---|" + "---|" * 16)
-    for name, st in groups.items():
-        ratio = st["histogram"] / np.maximum(ref, 1e-9)
-        print(f"| {name} / GDXray | " + " | ".join(f"{r:.2f}" for r in ratio) + " |")
-    for name, st in groups.items():
-        ratio = st["histogram"] / np.maximum(ref, 1e-9)
-        worst = np.maximum(ratio, 1.0 / np.maximum(ratio, 1e-9))
+    report.table(
+        None,
+        [
+            "set",
+            "mean gray",
+            "median",
+            "q10",
+            "q90",
+            "near-black (< 30)",
+            "SIFT / 10^4 px",
+            "native",
+            "histogram intersection",
+        ],
+        [
+            [name]
+            + [f"{st[k]:.3g}" for k in keys]
+            + [f"{np.minimum(st['histogram'], ref).sum():.3f}"]
+            for name, st in groups.items()
+        ],
+    )
+    ratios = {n: st["histogram"] / np.maximum(ref, 1e-9) for n, st in groups.items()}
+    report.table(
+        f"Per-bin ratio of the twin's histogram to GDXray's (bins of {width} gray levels):",
+        ["set"] + [f"{width * i}-{width * (i + 1)}" for i in range(HISTOGRAM_BINS)],
+        [[name] + [f"{r:.2f}" for r in ratios[name]] for name in list(groups)[1:]],
+    )
+    target_rows = []
+    for name in list(groups)[1:]:
+        st = groups[name]
+        worst = np.maximum(ratios[name], 1.0 / np.maximum(ratios[name], 1e-9))
         i = int(np.argmax(worst))
-        print(
-            f"{name}: largest per-bin factor {worst[i]:.2f} (gray {width * i}-{width * (i + 1)}); "
-            f"keypoint density {st['keypoints_per_10k'] / groups['GDXray']['keypoints_per_10k']:.2f}x; "
-            f"near-black {st['near_black']:.3f}"
+        density = st["keypoints_per_10k"] / groups["GDXray"]["keypoints_per_10k"]
+        met = worst[i] <= 1.5 and 1 / 1.5 <= density <= 1.5
+        target_rows.append(
+            [
+                name,
+                f"{worst[i]:.2f} ({width * i}-{width * (i + 1)})",
+                f"{density:.2f}x",
+                f"{st['near_black']:.3f}",
+                "met" if met else "not met",
+            ]
         )
-    _figure(real, twin, groups)
+    report.table(
+        "Against the target (within a factor 1.5 of GDXray in every bin and in keypoint density):",
+        [
+            "bags",
+            "largest per-bin factor (bin)",
+            "keypoint density vs GDXray",
+            f"near-black (GDXray {groups['GDXray']['near_black']:.3f})",
+            "target",
+        ],
+        target_rows,
+    )
+    report.figures = {
+        "sets": {name: {k: st[k] for k in (*keys, "histogram")} for name, st in groups.items()},
+        "images": {name: {k: st[k] for k in (*keys, "histogram")} for name, st in rows},
+    }
+    report.write(write)
+    if figures:
+        _figure(real, twin, groups)
 
 
 def _figure(real, twin, groups):
@@ -387,35 +517,45 @@ def figure(path: str = "docs/twin_sequence.png") -> None:
     print(f"figure: {path}")
 
 
-def main() -> None:
+def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--small", action="store_true", help="fewer, smaller views")
     parser.add_argument("--realism", action="store_true", help="compare with GDXray scenes")
     parser.add_argument(
         "--realism-only", action="store_true", help="the GDXray comparison without the timings"
     )
+    parser.add_argument(
+        "--realism-figures",
+        action="store_true",
+        help="with --realism: also write outputs/twin_vs_gdxray.png and docs/twin_realism.png",
+    )
     parser.add_argument("--figure", action="store_true", help="write docs/twin_sequence.png")
     parser.add_argument("--fit-tone", action="store_true", help="fit Rig.tone to GDXray")
     parser.add_argument(
         "--bags", action="store_true", help="only the per-bag first-call times of `render`"
     )
-    args = parser.parse_args()
+    _report.add_arguments(parser)
+    args = parser.parse_args(argv)
+    argv = None if argv is None else ["benchmarks/twin.py", *argv]
+    write = not args.no_write
     if args.figure:
         figure()
-        return
+        return 0
     if args.fit_tone:
         fit_tone()
-        return
+        return 0
     if args.bags:
-        bags(small=args.small)
-        return
+        bags(small=args.small, write=write, argv=argv)
+        return 0
+    n_bags = 3 if args.small else 12
     if args.realism_only:
-        realism(3 if args.small else 12)
-        return
-    benchmark(args.small)
+        realism(n_bags, args.small, write, argv, args.realism_figures)
+        return 0
+    benchmark(args.small, write, argv)
     if args.realism:
-        realism(3 if args.small else 12)
+        realism(n_bags, args.small, write, argv, args.realism_figures)
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
