@@ -1,5 +1,6 @@
 """The digital twin: a differentiable JAX X-ray renderer of bags on a rotation stage."""
 
+from ._assembly import Assembly as Assembly, angles_of_rotation as angles_of_rotation
 from ._bag import BAG_LAYOUT as BAG_LAYOUT, make_bag as make_bag
 from ._calibration import (
     ball_target as ball_target,
@@ -7,6 +8,16 @@ from ._calibration import (
     ball_target_images as ball_target_images,
     load_ball_target as load_ball_target,
     write_ball_target_images as write_ball_target_images,
+)
+from ._family import (
+    THREAT_FAMILIES as THREAT_FAMILIES,
+    FamilyParameter as FamilyParameter,
+    draw_parameters as draw_parameters,
+    draw_threat as draw_threat,
+    family_parameters as family_parameters,
+    parameter_index as parameter_index,
+    threat_from_parameters as threat_from_parameters,
+    with_parameters as with_parameters,
 )
 from ._materials import (
     MATERIALS as MATERIALS,

@@ -3,10 +3,13 @@
 import os
 import pathlib
 
+import equinox as eqx
 import jax
+import jax.numpy as jnp
 import numpy as np
 from jaxtyping import PRNGKeyArray
 
+from ._assembly import Assembly
 from ._objects import Layout, Scene, box, cylinder, ellipsoid, make_scene, rounded_box, slab
 from ._rig import Rig, invert_tone
 from ._textures import fabric_texture, key_texture, pcb_texture, zip_puller_texture
@@ -500,6 +503,16 @@ def _threat_slab(kind, rng, source, rig, gdxray_root, relief):
     return procedural_threat(kind, relief=relief)
 
 
+def _posed(threat: Assembly, center, angles) -> Assembly:
+    """`threat` moved to `center` (mm) and turned to `angles` (rad)."""
+    dtype = threat.center.dtype
+    return eqx.tree_at(
+        lambda t: (t.center, t.angles),
+        threat,
+        (jnp.asarray(center, dtype)[None, :], jnp.asarray(angles, dtype)[None, :]),
+    )
+
+
 def _threat_pose(rng, half, threat_half, threat_thickness):
     """A random centre and rotation keeping the threat inside the bag, normal near horizontal."""
     corners = np.array(
@@ -534,7 +547,7 @@ def _threat_pose(rng, half, threat_half, threat_thickness):
 
 def make_bag(
     key: PRNGKeyArray,
-    threat: str | None = "handgun",
+    threat: str | Assembly | None = "handgun",
     n_clutter: int | None = None,
     difficulty: float = 0.5,
     rig: Rig | None = None,
@@ -559,7 +572,9 @@ def make_bag(
     **Arguments:**
 
     - `key`: a `jax.random` key.
-    - `threat`: "handgun", "razor_blade" or None.
+    - `threat`: "handgun", "razor_blade", None, or a member of a threat family
+      (`draw_threat`: an `Assembly`, placed and turned here as the default threats are; the
+      scene's `threat_name` is its family).
     - `n_clutter`: number of clutter items (default `10 + 16 * difficulty`).
     - `difficulty`: in [0, 1].
     - `rig`: the rig real-crop attenuation is calibrated to (default `Rig()`).
@@ -575,13 +590,16 @@ def make_bag(
     **Returns:** a `Scene`.
     """
     objs, threat_slab = _bag_parts(key, threat, n_clutter, difficulty, rig, textures, relief)
-    return make_scene(objs, threat=threat_slab, threat_name=threat, layout=layout)
+    name = threat.family if isinstance(threat, Assembly) else threat
+    return make_scene(objs, threat=threat_slab, threat_name=name, layout=layout)
 
 
 def _bag_parts(key, threat, n_clutter, difficulty, rig, textures, relief=False):
     """The objects of `make_bag` and its threat slab, before grouping."""
-    if threat is not None and threat not in THREATS:
-        raise ValueError(f"threat: expected one of {THREATS} or None, got {threat!r}")
+    if threat is not None and not isinstance(threat, Assembly) and threat not in THREATS:
+        raise ValueError(
+            f"threat: expected one of {THREATS}, a threat family's member or None, got {threat!r}"
+        )
     if not 0.0 <= difficulty <= 1.0:
         raise ValueError(f"difficulty: expected a value in [0, 1], got {difficulty}")
     if n_clutter is not None and (not isinstance(n_clutter, int) or n_clutter < 0):
@@ -605,7 +623,14 @@ def _bag_parts(key, threat, n_clutter, difficulty, rig, textures, relief=False):
     _contents(rng, objs, half, difficulty)
     packer = _Packer(rng, half)
     threat_slab = None
-    if threat is not None:
+    if isinstance(threat, Assembly):
+        extent = np.asarray(threat.half_extent, dtype=float)
+        center, R = _threat_pose(rng, half, extent[:2], 2 * extent[2])
+        threat_slab = _posed(threat, center, angles_from_matrix(R))
+        packer.spheres.append((center, float(np.linalg.norm(extent[:2])) * 0.6))
+        if rng.random() < difficulty:  # a dense item right next to the threat
+            _electronics(rng, packer, objs, near=center)
+    elif threat is not None:
         proto = _threat_slab(threat, rng, textures, rig, gdxray_root, relief)
         th_half = np.asarray(proto.half_size[0])
         th_t = float(proto.thickness[0])

@@ -1,5 +1,6 @@
 """Scene objects of the twin: analytic primitives, thin textured slabs, and scenes."""
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from typing import NamedTuple
@@ -9,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float, Int
 
+from ._assembly import Assembly
 from ._materials import material_index
 
 Vec3 = Float[ArrayLike, "3"] | Sequence[float | int]
@@ -94,17 +96,18 @@ class Scene(eqx.Module):
     """Everything the twin renders: groups of objects and, optionally, one threat.
 
     Build it with `make_scene` (or `make_bag`), which groups objects for windowed rendering.
-    The threat is a single slab; `threat_outline` holds points of its local frame whose
-    projected bounding box is the threat's box (corners of the convex hull of its footprint on
-    both faces).
+    The threat is a single slab or an `Assembly` (a member of a threat family); for a slab,
+    `threat_outline` holds points of its local frame whose projected bounding box is the
+    threat's box (corners of the convex hull of its footprint on both faces); an assembly
+    computes its exact box itself (`Assembly.projected_extent`) and has no outline.
 
-    **Fields:** `groups` (tuple of `Primitives` / `Slabs`), `threat` (`Slabs` of one member or
-    None), `threat_outline (m, 3)` or None, `threat_name` (static), `radius` (static: every
-    object lies within this distance (mm) of the object-frame origin).
+    **Fields:** `groups` (tuple of `Primitives` / `Slabs`), `threat` (`Slabs` of one member,
+    an `Assembly`, or None), `threat_outline (m, 3)` or None, `threat_name` (static),
+    `radius` (static: every object lies within this distance (mm) of the object-frame origin).
     """
 
     groups: tuple
-    threat: Slabs | None
+    threat: Slabs | Assembly | None
     threat_outline: Float[Array, "m 3"] | None
     threat_name: str | None = eqx.field(static=True)
     radius: float = eqx.field(static=True)
@@ -468,7 +471,7 @@ def _outline(threat: Slabs, per_face: int | None = None) -> np.ndarray:
 
 def make_scene(
     objects: Sequence[Primitives | Slabs],
-    threat: Slabs | None = None,
+    threat: Slabs | Assembly | None = None,
     threat_name: str | None = None,
     pad: bool = False,
     layout: Layout | None = None,
@@ -481,8 +484,10 @@ def make_scene(
     **Arguments:**
 
     - `objects`: `Primitives` and `Slabs` (each may hold several members).
-    - `threat`: a `Slabs` of one member, whose box `threat_box` reports.
-    - `threat_name`: a label for the threat ("handgun", "razor_blade", ...).
+    - `threat`: a `Slabs` of one member or an `Assembly` (a threat family's member), whose
+      box `threat_box` reports.
+    - `threat_name`: a label for the threat ("handgun", "razor_blade", ...; an assembly's
+      family by default).
     - `pad`: pad every group to a power-of-two count with zero-density placeholders (skipped
       when rendering) and include every primitive size class, so that scenes of similar
       content often share one compiled renderer.
@@ -517,9 +522,12 @@ def make_scene(
     for _, m in members:
         radius = max(radius, float(np.linalg.norm(m["center"])) + m["bound"])
     outline = None
-    if threat is not None:
+    if isinstance(threat, Assembly):
+        threat, threat_name = _scene_assembly(threat, threat_name, layout)
+        radius = max(radius, threat.reach)
+    elif threat is not None:
         if not isinstance(threat, Slabs) or threat.center.shape[0] != 1:
-            raise ValueError("threat: expected a Slabs of exactly one member")
+            raise ValueError("threat: expected a Slabs of exactly one member or an Assembly")
         ((_, tm),) = _members(threat)
         reach = float(np.linalg.norm(tm["center"])) + tm["bound"]
         radius = max(radius, reach)
@@ -548,3 +556,21 @@ def make_scene(
         threat_name=threat_name,
         radius=radius,
     )
+
+
+def _scene_assembly(threat: Assembly, threat_name, layout):
+    """An assembly threat with its reach (static) set for `make_scene`, and its name.
+
+    The reach is the distance of its centre plus the family's radius, rounded up as a slab
+    threat's (to the layout's threat reach when that is larger), so that every member of a
+    family at a given centre, and every member in a bag of one layout, shares one compiled
+    renderer.
+    """
+    center = np.asarray(threat.center, dtype=float)
+    if center.shape != (1, 3) or not np.all(np.isfinite(center)):
+        raise ValueError(f"threat: expected an Assembly with a finite (1, 3) center, got {center}")
+    reach = float(np.linalg.norm(center[0])) + threat.radius
+    floor = None if layout is None else layout.threat_reach
+    reach = _at_least(reach + 8.0, floor, _RADIUS_STEP_MM)
+    name = threat.family if threat_name is None else threat_name
+    return dataclasses.replace(threat, reach=reach), name

@@ -320,7 +320,8 @@ def _line_integrals(groups, rig, gamma, tilt, windows, edge):
 def _groups(scene: Scene, only_threat: bool = False):
     groups = () if only_threat else tuple(scene.groups)
     if scene.threat is not None:
-        groups = groups + (scene.threat,)
+        threat = scene.threat
+        groups = groups + ((threat,) if isinstance(threat, Slabs) else threat.posed())
     return groups
 
 

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, PRNGKeyArray
 
 from ._camera import project, rotation_matrix
-from ._objects import Scene
+from ._objects import Scene, Slabs
 from ._render import _check_angle, _groups, _render_view, _window_sizes, line_integrals
 from ._rig import Rig
 
@@ -39,7 +39,8 @@ def threat_box(
 
     The bounding box of the projections (by `rig.projection(gamma, tilt)`) of the corners of
     the convex hull of the threat's support on both faces of its plate (for a relief, per
-    relief level at that level's height), clipped to the image.
+    relief level at that level's height), clipped to the image; for an `Assembly` (a threat
+    family's member), the exact box of its parts' projections (`Assembly.projected_extent`).
     Every pixel the threat darkens lies inside it (up to the detector blur).
 
     **Returns:** `(4,)` box in 0-based pixel coordinates.
@@ -52,10 +53,14 @@ def threat_box(
 
 @eqx.filter_jit
 def _threat_box(scene, rig, gamma, tilt):
-    uv = project(rig.projection(gamma, tilt), _outline_points(scene, rig))
+    P = rig.projection(gamma, tilt)
+    if isinstance(scene.threat, Slabs):
+        uv = project(P, _outline_points(scene, rig))
+        lo = jnp.min(uv, axis=0)
+        hi = jnp.max(uv, axis=0)
+    else:  # an Assembly: the exact box of its parts
+        lo, hi = scene.threat.projected_extent(P, rig.pixel_mm * rig.binning / rig.magnification)
     rows, cols = rig.image_shape
-    lo = jnp.min(uv, axis=0)
-    hi = jnp.max(uv, axis=0)
     x1, x2 = jnp.clip(lo[0], 0, cols - 1), jnp.clip(hi[0], 0, cols - 1)
     y1, y2 = jnp.clip(lo[1], 0, rows - 1), jnp.clip(hi[1], 0, rows - 1)
     return jnp.stack([x1, y1, x2, y2])
