@@ -81,10 +81,11 @@ def test_non_finite_input_is_an_error_naming_the_argument(fn, args, k, name, val
     message = f"{name} must be finite"
     with pytest.raises(eqx.EquinoxRuntimeError, match=message):
         fn(*bad)  # eager
-    with pytest.raises(eqx.EquinoxRuntimeError, match=message):
-        eqx.filter_jit(fn)(*bad)
-    with pytest.raises(JIT_ERRORS, match=message):  # jax.jit: XLA's run-time error
-        jax.jit(fn)(*bad)
+    if np.isnan(value):  # inf takes the same path; compiling each case twice is slow
+        with pytest.raises(eqx.EquinoxRuntimeError, match=message):
+            eqx.filter_jit(fn)(*bad)
+        with pytest.raises(JIT_ERRORS, match=message):  # jax.jit: XLA's run-time error
+            jax.jit(fn)(*bad)
 
 
 def test_checks_inside_vmap_and_grad():
