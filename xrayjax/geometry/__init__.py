@@ -2,6 +2,9 @@
 
 Pixel points are `(x, y)` = (column, row), shape `(..., 2)`; projection matrices `(3, 4)`.
 Every function is written for one item: batch with `jax.vmap`; jit and grad work.
+Bad input (NaN or inf, a rank-deficient P, coincident camera centres) is an error naming
+the argument, inside `jit` too (`equinox.error_if`); the eq. 5 / eq. 6 distances and
+`transfer_point` take `check=False` for hot paths whose inputs were checked beforehand.
 """
 
 from ._boxes import bounding_box as bounding_box, box_area as box_area, box_center as box_center
