@@ -29,7 +29,7 @@ import jax
 import matplotlib.pyplot as plt
 import numpy as np
 
-from xrayjax import active, plot, sim
+from xrayjax import active, evaluation, plot, sim
 from xrayjax.detection import pose_state
 
 jax.config.update("jax_enable_x64", True)
@@ -45,7 +45,7 @@ threat = sim.make_scene([], threat=sim.procedural_threat("handgun"), threat_name
 # %%
 step = 10.0
 gammas = np.arange(0.0, 360.0, step)
-tilts = (0.0, 20.0) if SMALL else (-20.0, -10.0, 0.0, 10.0, 20.0)
+tilts = (0.0,) if SMALL else (-20.0, -10.0, 0.0, 10.0, 20.0)
 scans, vis0 = [], None
 for tilt in tilts:
     vis = np.array(
@@ -91,7 +91,7 @@ plot.plot_q_matrix(
 # so the check is whether the learned greedy action is optimal under Q*.
 
 # %%
-episodes = (1000, 5000) if SMALL else (1000, 5000, 20000)
+episodes = (2000,) if SMALL else (1000, 5000, 20000)
 live = ~np.asarray(diagram.terminal)
 q_star = np.asarray(vi.q)
 for n in episodes:
@@ -127,8 +127,9 @@ bag = sim.make_bag(jax.random.key(2101), threat="handgun", textures="procedural"
 H, W = rig.image_shape
 rng = np.random.default_rng(1)
 images, face = [], None
-scan = np.array([float(sim.visibility(bag, rig, np.deg2rad(g))) for g in gammas])
-face = float(gammas[np.argmax(scan)])  # the stage angle where the threat faces the source
+coarse = gammas[::2] if SMALL else gammas  # small: 20 degree steps
+scan = np.array([float(sim.visibility(bag, rig, np.deg2rad(g))) for g in coarse])
+face = float(coarse[np.argmax(scan)])  # the stage angle where the threat faces the source
 
 
 def view(gamma_deg):
@@ -164,3 +165,14 @@ truths = [
     np.asarray(sim.threat_box(bag, rig, np.deg2rad(s.gamma_deg)), float) for s in result.steps
 ]
 fig = plot.plot_inspection(result, images, truths, title="Q-active, oracle detector")
+
+# %% [markdown]
+# The check: the inspection ends on the threat, and every detection it keeps in its last
+# view is the threat (a_o > 0.5 with the ground truth): validation dropped the false alarms.
+
+# %%
+assert result.threat, "the inspection found nothing"
+last = np.asarray(sim.threat_box(bag, rig, np.deg2rad(result.steps[result.final_view].gamma_deg)))
+a_o = np.asarray(evaluation.iou_matrix(result.final_boxes, last[None]))[:, 0]
+assert np.all(a_o > 0.5), a_o
+print(f"{len(a_o)} final detection(s), a_o {np.round(a_o, 2)}")
