@@ -296,8 +296,10 @@ if REAL:
 # Pairs of views s = 1, 2 (, 3) positions apart (5 to 15 degrees) along the tracks: d0 of
 # the tracked partner, and of a random point of the partner's view (uniform over the
 # image, undistorted like the defects). Triples (k, k+s, k+2s): d1 of the tracked defect
-# in the third view, and of a random point there. The same d0 computed on the distorted
-# centres (the rig's F, the intensifier ignored) shows what the distortion costs.
+# in the third view, and of a random point there; and the defect triangulated from
+# views k and k+2s, projected through the intensifier into view k+s, against its box
+# centre there (`reprojection`). The same d0 computed on the distorted centres (the rig's
+# F, the intensifier ignored) shows what the distortion costs.
 
 
 # %%
@@ -354,14 +356,13 @@ else:
 # d0 of the true pairs stays near 1 px, and random points rarely come that close to an
 # epipolar line; ignoring the intensifier's distortion (up to tens of pixels at the
 # image's edges) spreads d0 of the true pairs and, at a tolerance of a few pixels, loses
-# many of them, more so the farther apart the views. d1 and the reprojection of
+# many of them, more so the farther apart the views. d1 and the reprojection error of
 # triangulated defects (`reprojection`: from views k and k+2s into the distorted view
-# k+s) are larger than d0 and grow with the separation: along the epipolar line the rig
-# files are less exact than across it (the defects' box centres and the calibration of
-# 1998 both contribute; the notebook cannot tell them apart). Triangulation from two
-# adjacent views alone (5 degrees apart) is ill-conditioned along the ray: a 1 px
-# disagreement moves the point by centimetres, which is why the transfer above uses the
-# trifocal tensor and the triangulation here skips a view.
+# k+s) are larger than d0: they measure a distance in the plane, including the position
+# along the epipolar line that d0 ignores. Triangulation from two adjacent views alone
+# (5 degrees apart) is ill-conditioned along the ray: a 1 px disagreement moves the point
+# by centimetres, which is why the transfer above uses the trifocal tensor and the
+# triangulation here skips a view.
 
 # %% [markdown]
 # ## How well d0 and d1 separate true from random

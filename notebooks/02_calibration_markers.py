@@ -226,8 +226,9 @@ fig.colorbar(im)
 
 # %% [markdown]
 # The focal length and the source-to-stage distance trade against each other (a larger
-# magnification looks like a closer target), hence their strong correlation and their
-# larger standard errors; the fit still lands within a few standard errors of the truth.
+# magnification looks like a closer target), and so do the principal point and the
+# angles of the stage-to-source pose: the strongest correlations. The fit still lands
+# within its standard errors of the truth (the last column of the table).
 #
 # ## A real image intensifier: GDXray's hole plate S0002
 # A plate with a regular grid of holes (1 cm pitch, 14 x 11 used) seen through the
@@ -270,10 +271,10 @@ else:
     print("skipped: GDXray Settings/S0002/plate.png not available")
 
 # %% [markdown]
-# The homography leaves the pincushion of the curved screen (several pixels at the
-# corners); the hyperbolic model, with the physics of the screen and 11 parameters,
-# removes most of it; the cubic polynomial, more flexible, also takes the small
-# S-shaped distortion the hyperbolic model cannot express.
+# The homography leaves the pincushion of the curved screen (several pixels towards the
+# corners); the hyperbolic model, the physics of the screen with 11 parameters, removes
+# most of it; the cubic polynomial, more flexible, also takes up what the hyperbolic model
+# cannot express (its screen distortion is a pure pincushion).
 #
 # The checks this notebook stands for: the refined P of one view is within 0.1 px of the
 # exact one on held-out points, the robust losses stay within 0.5 px under 20% outliers
