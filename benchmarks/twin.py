@@ -145,10 +145,12 @@ def benchmark(small: bool, write: bool = True, argv=None) -> None:
         "max_abs_diff_line_integral": err,
         "max_line_integral": float(reference.max()),
     }
+    speedup = views * np_view / seq_s
+    verdict = lambda ok: "met" if ok else "not met"  # noqa: E731
     target = (
-        f"Target (180 views within 30 s on 2 cores, at least 5x NumPy): "
-        f"{seq_cpu:.1f} CPU-s and {seq_s:.1f} s wall for the {views} views, "
-        f"{views * np_view / seq_s:.1f}x NumPy."
+        f"Target (180 views within 30 s on 2 cores, at least 5x NumPy): {seq_cpu:.1f} CPU-s "
+        f"({verdict(seq_cpu <= 30)}), {seq_s:.1f} s wall ({verdict(seq_s <= 30)}), "
+        f"{speedup:.1f}x NumPy ({verdict(speedup >= 5)})."
         if not small
         else "The 180-view target (30 s on 2 cores, 5x NumPy) is judged on the full run."
     )
