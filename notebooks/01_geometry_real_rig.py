@@ -110,7 +110,7 @@ def line_segment(line, width):
 # %%
 rig = sim.Rig()
 H, W = rig.image_shape
-n_voids = 16 if SMALL else 24
+n_voids = 16
 radius = rng.uniform(53.0, 57.0, n_voids)
 # in the walls facing the source and the detector (the side walls are seen edge-on)
 phi = rng.uniform(-0.6, 0.6, n_voids) + np.pi / 2 + np.pi * rng.integers(0, 2, n_voids)

@@ -177,8 +177,13 @@ def composite(bag, crop, size, avoid):
     (h, w), (ch, cw) = bag.shape, t.shape
     for _ in range(200):
         y0, x0 = int(rng.integers(0, h - ch)), int(rng.integers(0, w - cw))
-        region = np.array([[x0, y0, x0 + cw, y0 + ch]], float)
-        clear = float(np.asarray(xe.iou_matrix(region, avoid)).max()) == 0.0
+        touches = (
+            (x0 < avoid[:, 2])
+            & (avoid[:, 0] < x0 + cw)
+            & (y0 < avoid[:, 3])
+            & (avoid[:, 1] < y0 + ch)
+        )
+        clear = not touches.any()
         if clear and np.median(bag[y0 : y0 + ch, x0 : x0 + cw][m]) > 90:
             out = bag.astype(np.float64)
             out[y0 : y0 + ch, x0 : x0 + cw] *= t
