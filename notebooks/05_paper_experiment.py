@@ -27,11 +27,13 @@
 # method and start is replayed on it (`pipelines.replay`). First one inspection step by step
 # (the counterpart of the paper's Fig. 11), then the paper's tables and bar charts.
 #
-# `XRAYJAX_SMALL=1`: the quick detector, one reference pose per state and one bag of 12 views
-# 30 degrees apart (a check that the protocol runs, not a result: the full tables come from
-# `paper_repro/paper_experiment.py`, read below from its committed results). Without it: the
-# recipe's detector, the paper's 100 reference poses and two bags of 180 views plus a
-# threat-free one (about a quarter of an hour on two cores).
+# `XRAYJAX_SMALL=1`: the quick detector, one reference pose per state, a bag with the threat
+# and a threat-free one of 12 views 30 degrees apart (a check that the protocol runs, not a
+# result; these are development bags, which notebook 06 reuses from the cache). The full
+# tables come from `paper_repro/paper_experiment.py`, read below from its committed results.
+# Without it: the recipe's detector, the paper's 100 reference poses and the test split's
+# first two bags of 180 views plus its threat-free one (about a quarter of an hour on two
+# cores).
 
 # %%
 import hashlib
@@ -107,7 +109,8 @@ references = None  # rendered only when a sequence has to be recorded
 
 # %%
 n_views, step = (12, 30.0) if SMALL else (180, 2.0)
-bags = [(21101, KIND)] if SMALL else [(21101, KIND), (21102, KIND), (27101, None)]
+# Small: the development split's 21001 and threat-free 27001; otherwise the test split's.
+bags = [(21001, KIND), (27001, None)] if SMALL else [(21101, KIND), (21102, KIND), (27101, None)]
 images = {}  # the first bag's images, for the figure of one inspection
 
 
@@ -201,11 +204,17 @@ for label, strategy, validate in ROWS:
         "f1_interval": pipelines.bootstrap_prf(o, 0.3, n=200 if SMALL else 1000)["f1"],
     }
 print(f"{KIND}, {sum(s.truth is not None for s in sequences)} bag(s) with the threat:")
-print(f"{'method':14s} | {'a_o > 0.3':24s} | {'a_o > 0.4':24s} | {'a_o > 0.5':24s} | F1 interval")
+print(
+    f"{'method':14s} | {'a_o > 0.3':24s} | {'a_o > 0.4':24s} | {'a_o > 0.5':24s} | "
+    "F1 interval | false alarms per inspection, threat-free bag"
+)
 for label, r in results.items():
     cells = [f"{p['pr']:.3f} / {p['re']:.3f} / {p['f1']:.3f}" for p in r["prf"]]
     lo, hi = r["f1_interval"]
-    print(f"{label:14s} | " + " | ".join(f"{c:24s}" for c in cells) + f" | {lo:.2f}-{hi:.2f}")
+    print(
+        f"{label:14s} | " + " | ".join(f"{c:24s}" for c in cells) + f" | {lo:.2f}-{hi:.2f}"
+        f"   | {r['prf'][0]['false_alarms']:.2f}"
+    )
 
 # %% [markdown]
 # ## The full run beside the paper (Figs. 10 and 12)

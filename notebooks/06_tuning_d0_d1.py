@@ -212,20 +212,20 @@ def windows_of(n_views, wrap):
 # %% [markdown]
 # ### Twin sequences
 # Handgun bags of the development split of the paper's protocol (the bags its recipe,
-# `recipes/twin-paper-protocol.toml`, was chosen on; never the test bags that notebook 05
-# reports on), recorded with the twin's detector (the quick variant in the small run, kept
-# in the xrayjax cache by notebook 05), every candidate kept down to score 0; the detections
-# of the threat-free bag are all false alarms. Small run: a bag with the threat and the
-# threat-free bag, 8 views 45 degrees apart; otherwise two bags with the threat and the
-# threat-free one, 180 views, with windows of views 10 degrees apart. Each candidate has three centres of mass
-# (`pipelines.CENTERS`: the box centre, the mean of its keypoints, the attenuation-weighted
-# centroid): the grid runs over them too.
+# `recipes/twin-paper-protocol.toml`, was chosen on; never its test bags), recorded with the
+# twin's detector, every candidate kept down to score 0; the detections of the threat-free
+# bag are all false alarms. Small run: a bag with the threat and the threat-free bag, 12
+# views 30 degrees apart with the quick detector (the sequences of notebook 05's small run,
+# read from the xrayjax cache when it has run); otherwise two bags with the threat and the
+# threat-free one, 180 views, in windows of views 10 degrees apart. Each candidate has three
+# centres of mass (`pipelines.CENTERS`: the box centre, the mean of its keypoints, the
+# attenuation-weighted centroid): the grid runs over them too.
 
 # %%
 KIND = "handgun"
 CACHE = pipelines.twin_cache_dir() / "notebooks"
 MODEL_KEY = pipelines.twin_model_key(KIND, quick=SMALL)
-n_views, step = (8, 45.0) if SMALL else (180, 2.0)
+n_views, step = (12, 30.0) if SMALL else (180, 2.0)
 # The development split's bags: 21001, 21002 with the threat, 27001 without.
 bags = [(21001, KIND), (27001, None)] if SMALL else [(21001, KIND), (21002, KIND), (27001, None)]
 grid = {"alphas": [180.0], "betas": [0.0]} if SMALL else {}
@@ -406,9 +406,9 @@ fig.suptitle("twin handgun: three-view inspections over the grid", fontsize=10)
 fig.tight_layout()
 
 # %% [markdown]
-# How to choose: first the centre of mass whose true triples transfer closest (the d1
-# percentiles above), then tolerances just above its true triples' d0 and d1 (their 90th
-# percentiles): the F1 map is flat above them and falls off sharply below. The threshold
+# How to choose: the tolerances must sit just above the d0 and d1 of the true triples (the
+# 90th percentiles above, for the centre of mass used; the grid keeps the centre with the
+# best F1): the F1 map is flat above them and falls off sharply below. The threshold
 # then trades missed threats against false alarms; with G it can be lower than without,
 # since a false alarm must also find partners in two more views. On the twin's handgun the
 # detection boxes stray far from the gun's centre of mass (the paper's own finding for

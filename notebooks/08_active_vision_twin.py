@@ -20,7 +20,11 @@
 # twin threat, Q from value iteration (and from sampled Q-learning, which reaches the same
 # matrix), and the loop runs on twin renders with an oracle detector (the threat's true box
 # plus random false alarms), so the policy and the multi-view validation can be studied
-# apart from the detector. `XRAYJAX_SMALL=1` shrinks the work.
+# apart from the detector. The states here are those of the visibility of the threat
+# (`detection.pose_state`), the actions the seven rotations of `active.ACTIONS_DEG` and the
+# loop `active.inspect`, our earlier variant of the paper's: notebook 04 has the paper's
+# own diagram (Table 1) and notebook 05 its loop (`active.paper_inspect`) with the twin's
+# detector. `XRAYJAX_SMALL=1` shrinks the work.
 
 # %%
 import os
