@@ -485,8 +485,9 @@ def main(argv=None) -> int:
         "(visibility >= 0.9), D, DE (< 0.6) of `pose_state`; the estimate is that of the "
         "nearest reference pose (eq. 1, set distance <= "
         f"{RECIPE['handgun'].pose_max_distance}, else ND) among the twin renders of the "
-        "threat alone "
-        "at stage angles 0-80 degrees (front) and 180-260 degrees (back), whose states are:",
+        "threat alone at the stage angles of the recipes' `reference_gammas` ("
+        + per_threat(lambda k: ", ".join(f"{g:g}" for g in RECIPE[k].reference_gammas))
+        + " degrees), whose states are:",
         "",
     ]
     for kind in sim.THREATS:
