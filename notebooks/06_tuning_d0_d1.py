@@ -167,7 +167,8 @@ for step in (5.0, 10.0, 20.0, 40.0) if SMALL else (2.0, 5.0, 10.0, 20.0, 40.0, 6
 #
 # The distance tables of every window are computed once (`active.pairwise_epipolar_distances`,
 # `active.triple_trifocal_distances`, vmapped over the windows); a grid point only compares
-# them with its tolerances, so the whole grid is one `jax.vmap` of a few comparisons.
+# them with its tolerances, so the whole grid is one jitted call of a few comparisons,
+# vmapped over the tolerances.
 
 # %%
 N = 16  # candidates per view (padded); the twin records at most 5, C0001 has up to 12 + 3
@@ -327,8 +328,9 @@ def twin_grid(thresholds, eps0s, eps1s, d0, d1, scores, overlap, threat):
         hit = jnp.take_along_axis(overlap, first[:, None], 1)[:, 0] > 0.3
         return prf(jnp.any(kept, axis=1), hit), prf(valid[:, 2, 0], overlap[:, 0] > 0.3)
 
-    grid = jax.vmap(jax.vmap(jax.vmap(one, (None, None, 0)), (None, 0, None)), (0, None, None))
-    return grid(thresholds, eps0s, eps1s)
+    tolerances = jax.vmap(jax.vmap(one, (None, None, 0)), (None, 0, None))
+    # vmap over the tolerances; the thresholds one after the other (lax.map) bounds memory.
+    return jax.lax.map(lambda t: tolerances(t, eps0s, eps1s), thresholds)
 
 
 thresholds = np.round(np.linspace(0.0, 3.0, 7 if SMALL else 13), 2)
