@@ -23,7 +23,8 @@
 # [0, 1] in one vmapped call, tries other rewards, and learns the transitions from stage
 # scans of the digital twin's handgun, beside the paper's diagram.
 #
-# Everything here is a few small JAX calls; `XRAYJAX_SMALL=1` only makes the grids coarser.
+# Everything here is a few small JAX calls; `XRAYJAX_SMALL=1` makes the grids coarser and
+# the samples fewer.
 
 # %%
 import os

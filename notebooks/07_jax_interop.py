@@ -213,8 +213,8 @@ print(
 )
 
 # %% [markdown]
-# The checks: every recovered angle lies within a few Cramer-Rao bounds of the truth (five
-# for the markers and the batch, a few tenths of a degree for d0 and the image).
+# The checks: every recovered angle lies within five Cramer-Rao bounds of the truth (the
+# markers, d0 and each rig of the batch), and the angle from the image within 0.1 degree.
 
 # %%
 assert abs(error_markers) < 5 * bound, (error_markers, bound)
