@@ -38,3 +38,8 @@ def active_twin():
 @pytest.fixture(scope="module")
 def pose_confusion():
     return _load("pose_confusion")
+
+
+@pytest.fixture(scope="module")
+def threat_realism():
+    return _load("threat_realism")

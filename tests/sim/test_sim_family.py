@@ -339,9 +339,10 @@ def test_exact_box_against_sampled_surfaces():
 @pytest.mark.parametrize("family", sim.THREAT_FAMILIES)
 def test_exact_box_against_the_rendered_support(family):
     """`threat_box` of a member at random poses and stage angles holds every pixel it
-    darkens and lies within a pixel of them (within a texel more for a blade's plate)."""
+    darkens and lies within a pixel of them (within two for a blade's plate)."""
     rng = np.random.default_rng(7)
-    slack = 1.0 if family == "handgun" else 1.4
+    # a plate: its outline's margin (1.5 texels) and its widening to one pixel
+    slack = 1.0 if family == "handgun" else 2.0
     for seed in (0, 3):
         angles = rng.uniform(-np.pi, np.pi, 3)
         center = rng.uniform(-20, 20, 3)
@@ -421,6 +422,7 @@ def test_blade_face_on_and_edge_on_areas_from_its_dimensions():
         double_end_holes=1.8,
         double_centre_hole=3.0,
         double_lobes=0.0,
+        double_teeth=0.0,
         double_bevel=1.0,
     )
     full = _mu("steel") * 0.1

@@ -28,9 +28,9 @@ g/cm3); polymer frames: glass-fibre reinforced polyamide ("nylon" at 1.19 times 
 1.5 g/cm3 = 0.64 g/cm3 (walnut, USDA Wood Handbook); polymer panels "nylon", rubber panels
 "polyethylene" at 1.2 times 0.94 g/cm3 (1.13 g/cm3, a hydrocarbon rubber's density);
 cartridges: "brass" cases, "lead" bullets. Where two solid parts meet they are summed, not
-merged: the grip's top and the trigger guard's top band overlap the frame, and the trigger
-the guard, over a few millimetres (there the material counts twice); every other part
-touches its neighbours without overlap.
+merged: the grip's top overlaps the frame, the trigger guard's top and rear overlap the frame
+and the grip, and the trigger the guard, over a few millimetres (there the material counts
+twice); every other part touches its neighbours without overlap.
 
 **Dimensions** (mm unless stated; the ranges are ours, chosen to span the published sizes):
 
@@ -49,7 +49,8 @@ touches its neighbours without overlap.
   length about 140-280 (Smith & Wesson's published lengths: about 160-175 for a 1.875 in
   J-frame, about 240 for a 4 in K-frame).
 - Double-edge razor blades: 43 x 22 x 0.1 (the standard double-edge blade; makers' data of
-  Gillette, Astra, Derby: 0.1 thick), with a central slot and holes; ranges 42.5-43.5 x
+  Gillette, Astra, Derby: 0.1 thick), with a central slot, its holes, lobes and teeth, and
+  V notches in the short ends; ranges 42.5-43.5 x
   21.5-22.5 x 0.08-0.11. Single-edge blades: 38.1 x 19.05 x 0.23 (1.5 x 0.75 x 0.009 in,
   the "GEM" pattern) with a folded steel spine 2.5-4 high and 0.6-1.0 thick in all.
 """
@@ -190,6 +191,8 @@ _RAZOR = (
     _P("double_centre_hole", 0.0, 3.4, "mm", "radius of the centre hole (below 0.8: none)"),
     _P("double_lobes", 0.0, 5.0, "count", "pairs of round lobes along the slot (0-4)"),
     _P("double_lobe_radius", 1.0, 2.4, "mm", "lobe radius"),
+    _P("double_teeth", 0.0, 13.0, "count", "triangular teeth along each side of the slot (0-12)"),
+    _P("double_tooth_height", 0.4, 1.2, "mm", "tooth height beyond the slot's edge"),
     _P("double_bevel", 0.6, 1.5, "mm", "width over which each edge tapers to zero"),
     _P("single_length", 37.5, 39.0, "mm", "single-edge blade length"),
     _P("single_width", 18.5, 19.5, "mm", "single-edge blade width, spine included"),
@@ -315,9 +318,9 @@ def threat_from_parameters(
     posed at `center` (mm) and `angles` (rad).
 
     Jittable in `parameters`, `center` and `angles` (one compilation for every member);
-    when the parameters are concrete the member is checked (every part within its size
-    class and within the family's radius, no carved hollow outside the solid it is carved
-    from by more than rounding).
+    when they are concrete the member is checked: every part within its size class (the
+    renderer's window) and within the family's radius of the member's centre. Numbers
+    outside their ranges are allowed as long as the parts stay within those bounds.
 
     **Returns:** an `Assembly`.
     """
@@ -871,6 +874,17 @@ def _blade(parts, p):
     for k in range(4):
         xk = (k + 1) * sl / (n_lobes.astype(dtype) + 1.0)
         holes |= ((ax - xk) ** 2 + Y**2 <= rl**2) & (k < n_lobes)
+    # teeth: triangles on the slot's long edges, pointing away from it, at a regular pitch
+    n_teeth = _floor(p["double_teeth"])
+    pitch = 2 * sl / jnp.maximum(n_teeth.astype(dtype), 1.0)
+    th = p["double_tooth_height"]
+    beyond = (ay - sw) / th
+    for k in range(12):
+        xk = -sl + (k + 0.5) * pitch
+        tooth = (
+            (beyond >= 0.0) & (beyond <= 1.0) & (jnp.abs(X - xk) <= 0.4 * pitch * (1.0 - beyond))
+        )
+        holes |= tooth & (k < n_teeth)
     double_fill = jnp.where(body & ~notch & ~holes, 1.0, 0.0).astype(dtype)
     double_fill = double_fill * jnp.clip((W2 - ay) / p["double_bevel"], 0.0, 1.0)
 
@@ -929,7 +943,7 @@ def _blade(parts, p):
 
 def _validate(member: Assembly, family: str):
     """Checks of a concrete member: parts within their size classes and the family's
-    radius, the carved hollows inside their parents (spot checked by the exact box)."""
+    radius."""
     for group in member.parts:
         if isinstance(group, Primitives):
             size = np.asarray(group.size)
