@@ -464,7 +464,7 @@ def figure(reports: dict, path: pathlib.Path) -> None:
                 ax.set_title(f"{kind} {j}", fontsize=7)
     fig.suptitle("Twin threat family members at random paper poses (twin renders only)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=72)
     plt.close(fig)
 
 
