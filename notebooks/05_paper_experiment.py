@@ -32,7 +32,7 @@
 # result; these are development bags, which notebook 06 reuses from the cache). The full
 # tables come from `paper_repro/paper_experiment.py`, read below from its committed results.
 # Without it: the recipe's detector, the paper's 100 reference poses and the test split's
-# first two bags of 180 views plus its threat-free one (about a quarter of an hour on two
+# first two bags of 180 views plus its threat-free one (about eight minutes on two busy
 # cores).
 
 # %%
