@@ -4,7 +4,6 @@ import json
 
 import cv2
 import numpy as np
-import pytest
 
 from xrayjax.cli import main
 from xrayjax.data import GDXray
@@ -81,7 +80,8 @@ def test_train_and_detect_commands(tmp_path, capsys):
     box = np.array(out["boxes"][0])
     assert float(iou(box, np.array([270.0, 215, 435, 330]))) > 0.5
     assert cv2.imread(str(fig)).shape == (400, 500, 3)
-    with pytest.raises(FileNotFoundError, match="IMAGE"):
-        main(["detect", str(tmp_path / "none.png"), "--model", str(model)])
-    with pytest.raises(FileNotFoundError, match="CROPS_DIR"):
-        main(["train", "--object", "x", str(tmp_path / "nowhere"), "--out", str(model)])
+    capsys.readouterr()
+    assert main(["detect", str(tmp_path / "none.png"), "--model", str(model)]) == 2
+    assert "error: IMAGE:" in capsys.readouterr().err
+    assert main(["train", "--object", "x", str(tmp_path / "nowhere"), "--out", str(model)]) == 2
+    assert "error: CROPS_DIR:" in capsys.readouterr().err

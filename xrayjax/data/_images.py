@@ -22,7 +22,7 @@ def _to_uint8(image: np.ndarray, name: str) -> np.ndarray:
     if image.dtype == np.uint16:
         # round(v * 255 / 65535) = round(v / 257), computed exactly in integers.
         return ((image.astype(np.uint32) + 128) // 257).astype(np.uint8)
-    raise ValueError(f"{path}: unsupported pixel type {image.dtype} (expected 8- or 16-bit)")
+    raise ValueError(f"{name}: unsupported pixel type {image.dtype} (expected 8- or 16-bit)")
 
 
 def _jpeg_is_complete(data: bytes) -> str | None:

@@ -333,7 +333,7 @@ class Occurrences(NamedTuple):
 def training_keypoints(
     crops: Sequence[Any],
     config: TrainConfig,
-    clutter: Sequence[np.ndarray] = (),
+    clutter: Sequence[Any] = (),
     progress: Callable[[int, int], None] | None = None,
 ) -> TrainingKeypoints:
     """Step 1: for every crop the object is segmented from the flat background
