@@ -8,7 +8,6 @@ import json
 import os
 import pathlib
 import time
-import warnings
 from collections.abc import Mapping
 from typing import Any
 
@@ -24,7 +23,6 @@ from xrayjax.detection import (
     PoseLibrary,
     ReferencePoses,
     detect,
-    load as load_model,
     save as save_model,
 )
 
@@ -169,15 +167,7 @@ def paper_twin_system(
     t0 = time.time()
     model = references = None
     if store is not None and not retrain:
-        model = store.read(store.model, load_model)
-        if model is not None and model.config != spec.train:
-            warnings.warn(
-                f"twin model cache {str(store.model)!r}: not the recipe's training settings; "
-                "retraining",
-                RuntimeWarning,
-                stacklevel=2,
-            )
-            model = None
+        model = store.read_model(spec.train)
         if model is not None:
             references = store.read(
                 _references_path(store), lambda path: _load_references(path, grid)

@@ -514,6 +514,20 @@ class _Cache:
         self.log(f"{path.name}: from the cache")
         return value
 
+    def read_model(self, train: TrainConfig) -> AISMModel | None:
+        """The cached model, or None when missing, unreadable or trained with other settings
+        than `train` (with a warning: it is retrained)."""
+        model = self.read(self.model, load_model)
+        if model is not None and model.config != train:
+            warnings.warn(
+                f"twin model cache {str(self.model)!r}: not the recipe's training settings; "
+                "retraining",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            return None
+        return model
+
     def write(self, path: pathlib.Path, writer: Callable[[pathlib.Path], None]) -> None:
         part = path.with_name(f".{path.name}.{os.getpid()}.part")
         try:
@@ -641,15 +655,7 @@ def twin_system(
     t0 = time.time()
     model = views = None
     if store is not None and not retrain:
-        model = store.read(store.model, load_model)
-        if model is not None and model.config != spec.train:
-            warnings.warn(
-                f"twin model cache {str(store.model)!r}: not the recipe's training settings; "
-                "retraining",
-                RuntimeWarning,
-                stacklevel=2,
-            )
-            model = None
+        model = store.read_model(spec.train)
         if model is not None:
             views = store.read(store.views, _Views.load)
     if model is None:
