@@ -35,7 +35,7 @@ from ._paper_references import (
 )
 from ._protocol import Method, method_from_settings, paper_policy
 from ._recipes import load_recipe
-from ._sequences import CENTERS, ViewRecord, record_view
+from ._sequences import ViewRecord, record_view
 from ._twin import _Cache, _log, _quiet, twin_detector, twin_recipe
 
 QUICK_REFERENCE_GRID = {"alphas": (180.0,), "betas": (0.0, 60.0)}
@@ -292,13 +292,7 @@ class LiveTwinBag:
         self, i: int, center: str = "box", max_distance: float = float("inf")
     ) -> ViewDetections:
         """View `i` as the loop sees it (as `RecordedSequence.observe`)."""
-        if center not in CENTERS:
-            raise ValueError(f"center: expected one of {CENTERS}, got {center!r}")
-        v = self.record(i)
-        states = tuple(
-            s if d <= max_distance else "ND" for s, d in zip(v.states, v.distances, strict=True)
-        )
-        return ViewDetections(self.P[i], v.boxes, v.scores, v.centers[center], states)
+        return self.record(i).seen(self.P[i], center, max_distance)
 
     def inspect(
         self, start: int, method: Method, rng: np.random.Generator | None = None

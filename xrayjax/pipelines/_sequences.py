@@ -68,6 +68,22 @@ class ViewRecord:
     distances: np.ndarray
     centers: dict[str, np.ndarray]
 
+    def seen(
+        self, P: np.ndarray, center: str = "box", max_distance: float = float("inf")
+    ) -> ViewDetections:
+        """This view as the inspection loop sees it, with projection matrix `P`: `center`
+        as m (`CENTERS`), and each candidate's state that of its nearest reference pose when
+        the pose distance is at most `max_distance` (eq. 1's "small enough"), ND otherwise."""
+        if center not in CENTERS:
+            raise ValueError(f"center: expected one of {CENTERS}, got {center!r}")
+        if not max_distance >= 0:
+            raise ValueError(f"max_distance: expected a distance >= 0, got {max_distance}")
+        states = tuple(
+            s if d <= max_distance else "ND"
+            for s, d in zip(self.states, self.distances, strict=True)
+        )
+        return ViewDetections(P, self.boxes, self.scores, self.centers[center], states)
+
 
 @dataclasses.dataclass(frozen=True)
 class RecordedSequence:
@@ -99,15 +115,7 @@ class RecordedSequence:
         """View `i` as the inspection loop sees it: `center` as m (`CENTERS`), and each
         candidate's state that of its nearest reference pose when the pose distance is at
         most `max_distance` (eq. 1's "small enough"), ND otherwise."""
-        if center not in CENTERS:
-            raise ValueError(f"center: expected one of {CENTERS}, got {center!r}")
-        if not max_distance >= 0:
-            raise ValueError(f"max_distance: expected a distance >= 0, got {max_distance}")
-        v = self.views[i]
-        states = tuple(
-            s if d <= max_distance else "ND" for s, d in zip(v.states, v.distances, strict=True)
-        )
-        return ViewDetections(self.P[i], v.boxes, v.scores, v.centers[center], states)
+        return self.views[i].seen(self.P[i], center, max_distance)
 
     def save(self, path: str | pathlib.Path) -> None:
         """Write the sequence to an `.npz` file (written to a temporary name, then renamed)."""
