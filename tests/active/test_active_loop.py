@@ -144,7 +144,7 @@ def test_c_max(strategy, validate):
 
 
 @pytest.mark.parametrize("strategy", ["q", "random"])
-@pytest.mark.parametrize("nd_move", ["new", "policy"])
+@pytest.mark.parametrize("nd_move", ["new", "spread", "policy"])
 def test_d_max(strategy, nd_move):
     result = run(never, start=7, strategy=strategy, nd_move=nd_move, validate=True)
     assert result.n_views == 1 + 3 and result.stop == "d_max"
@@ -157,6 +157,54 @@ def test_d_max(strategy, nd_move):
         assert actions == [60.0] * 3
     elif nd_move == "policy":
         assert set(actions) <= set(active.PaperLoopConfig().random_rotations)
+
+
+def brute_spread(positions, seen, current):
+    """The spread rule by enumeration, in plain Python: every unseen position's smallest
+    distance modulo 180 degrees to a seen one; the largest wins, then the smaller turn, then
+    the positive turn, then the lower index."""
+    best = None
+    for i, g in enumerate(positions):
+        if i in seen:
+            continue
+        gap = min(min(abs(g - positions[s]) % 180, 180 - abs(g - positions[s]) % 180) for s in seen)
+        turn = (g - positions[current] + 180) % 360 - 180
+        key = (-round(gap, 9), round(abs(turn), 9), turn < 0, i)
+        best = key if best is None or key < best else best
+    return None if best is None else best[-1]
+
+
+def test_spread_position_closed_forms():
+    # One view seen: a quarter turn (positive first); then the quarter between them.
+    assert GRID[active.spread_position(GRID, [10], 10)] == 110.0
+    quarter = np.arange(0.0, 360.0, 45.0)
+    assert quarter[active.spread_position(quarter, [0], 0)] == 90.0
+    assert quarter[active.spread_position(quarter, [0, 2], 2)] == 135.0
+    # Seen 0, 90, 135: the largest gap modulo 180 is (0, 90): 45, reached by a -45 turn from
+    # 90... but the current view is 135, so 45 (a -90 turn) and 225 (+90) tie; positive wins.
+    assert quarter[active.spread_position(quarter, [0, 2, 3], 3)] == 225.0
+    assert active.spread_position(quarter, range(8), 0) is None
+
+
+def test_spread_position_matches_enumeration():
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        n = int(rng.integers(2, 40))
+        positions = np.sort(rng.choice(np.arange(0.0, 360.0, 2.0), n, replace=False))
+        seen = set(rng.choice(n, int(rng.integers(1, n)), replace=False).tolist())
+        current = int(rng.choice(sorted(seen)))
+        assert active.spread_position(positions, seen, current) == brute_spread(
+            positions, seen, current
+        )
+
+
+def test_d_moves_spread_over_the_half_turn():
+    result = run(never, start=5, nd_move="spread", d_max=3)
+    # 10 -> 100, a quarter turn. From 100, 56 and 144 are both 44 from a seen view (modulo
+    # 180), and +44 wins over -44. Then the gap (10, 100) is the widest: 54, 56, 234 and 236
+    # are 44 from its ends, and 56 (-88) is the smallest turn from 144.
+    assert [s.gamma_deg for s in result.steps] == [10.0, 100.0, 144.0, 56.0]
+    assert [s.action_deg for s in result.steps[:-1]] == [90.0, 44.0, -88.0]
 
 
 def test_d_move_new_draws_uniformly_among_unseen_positions():

@@ -29,6 +29,7 @@ from ._loop import (
     PaperStep as PaperStep,
     ViewDetections as ViewDetections,
     paper_inspect as paper_inspect,
+    spread_position as spread_position,
 )
 from ._paper import (
     PAPER_EDGES as PAPER_EDGES,

@@ -11,7 +11,7 @@ across views decide which one is tracked, and those that do not are dropped as f
 import dataclasses
 import math
 import operator
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any, NamedTuple, SupportsIndex
 
 import jax
@@ -21,7 +21,7 @@ import numpy as np
 from xrayjax import geometry as xg
 
 _STRATEGIES = ("single", "q", "random")
-_ND_MOVES = ("new", "policy")
+_ND_MOVES = ("new", "spread", "policy")
 
 
 class ViewDetections(NamedTuple):
@@ -62,8 +62,11 @@ class PaperLoopConfig:
     - `random_rotations`: the rotations (degrees) R-active draws from, Table 2's distinct
       rotations by default.
     - `nd_move`: the D move. "new": a position drawn uniformly among those never seen (Fig. 2:
-      "arbitrarily, to a new position"), for every strategy; "policy": the rotation of the
-      state ND (`policy["ND"]` for "q", a random rotation for "random").
+      "arbitrarily, to a new position"), for every strategy; "spread": the unseen position
+      farthest, modulo 180 degrees, from every position seen (`spread_position`), for every
+      strategy (our choice: a view and the view half a turn away project the bag along the
+      same lines); "policy": the rotation of the state ND (`policy["ND"]` for "q", a random
+      rotation for "random").
     """
 
     strategy: str = "q"
@@ -201,6 +204,30 @@ def _is_real(x: Any) -> bool:
 def _circular(delta):
     """Angles (degrees) wrapped into [-180, 180)."""
     return (np.asarray(delta, float) + 180.0) % 360.0 - 180.0
+
+
+def spread_position(positions_deg: Any, seen: Iterable[int], current: int) -> int | None:
+    """The unseen position farthest from the seen ones modulo 180 degrees (the D move of
+    nd_move "spread"): the index i not in `seen` that maximises
+    `min_s min(|g_i - g_s| mod 180, 180 - |g_i - g_s| mod 180)`; a tie goes to the smaller
+    turn from position `current`, then to the positive turn, then to the lower index. None
+    when every position is seen.
+
+    From one seen view at g this is g + 90; with g and g + 90 seen, g + 135 (or g + 45,
+    whichever turn is positive), and so on: each D move halves the largest unseen gap of
+    the half turn."""
+    positions = np.asarray(positions_deg, float)
+    seen_idx = np.asarray(sorted({int(i) for i in seen}), int)
+    unseen = np.setdiff1d(np.arange(positions.size), seen_idx)
+    if unseen.size == 0:
+        return None
+    if seen_idx.size == 0:
+        return int(unseen[0])
+    half = np.abs(positions[unseen, None] - positions[None, seen_idx]) % 180.0
+    gap = np.round(np.min(np.minimum(half, 180.0 - half), axis=1), 9)
+    turn = np.round(_circular(positions[unseen] - positions[int(current)]), 9)
+    order = np.lexsort((unseen, turn < 0, np.abs(turn), -gap))
+    return int(unseen[order[0]])
 
 
 def _nearest(positions: np.ndarray, current: float, target: float) -> int:
@@ -427,7 +454,8 @@ def paper_inspect(
     A position already seen is never taken again: "q" tries the policy's rotations of the
     state in order, "random" the rotations of `config.random_rotations` in a random order
     (`rng.permutation`), and each takes the first one that leads to an unseen position; a D
-    move with nd_move "new" draws one uniformly among the unseen positions (`rng.choice`).
+    move with nd_move "new" draws one uniformly among the unseen positions (`rng.choice`);
+    with nd_move "spread" it takes `spread_position`.
     When no move leads to an unseen position, the loop stops ("no_new_position").
 
     Tracking. Without G the tracked candidate is the strongest of the view. With G
@@ -530,6 +558,10 @@ def paper_inspect(
             move = "D"
             if config.nd_move == "policy":
                 target, action = rotate(rotations_of("ND"), gamma)
+            elif config.nd_move == "spread":
+                target = spread_position(positions, seen, index)
+                if target is not None:
+                    action = float(_circular(positions[target] - gamma))
             else:
                 unseen = np.setdiff1d(np.arange(n), np.fromiter(seen, int))
                 if unseen.size:
