@@ -274,3 +274,22 @@ def test_ablation_figure():
     with pytest.raises(ValueError, match="q"):
         plot.discount_ablation_figure(discounts, q[:, :5], next_state)
     plt.close(fig)
+
+
+def test_under_jit_and_vmap():
+    # Table 1 and the ablation from jitted functions (the MDP built inside the trace), and
+    # paper_q vmapped over eta, against the closed form.
+    assert np.array_equal(np.asarray(jax.jit(active.paper_q)()), active.PAPER_TABLE1)
+    assert np.array_equal(np.asarray(jax.jit(lambda: active.paper_q(0.8))()), active.PAPER_TABLE1)
+    discounts = np.asarray(DISCOUNTS)
+    q, next_state = jax.jit(lambda: active.discount_ablation(discounts))()
+    batched = jax.vmap(active.paper_q)(jnp.asarray(discounts))
+    for k, eta in enumerate(DISCOUNTS):
+        np.testing.assert_allclose(np.asarray(q[k]), closed_form_q(eta), rtol=0, atol=1e-10)
+        np.testing.assert_allclose(np.asarray(batched[k]), closed_form_q(eta), rtol=0, atol=1e-10)
+        assert [STATES[int(j)] for j in next_state[k]] == closed_form_next_state(eta)
+    # Closed-over tolerances are concrete: the eager errors.
+    with pytest.raises(ValueError, match="discounts: expected values in"):
+        jax.jit(lambda: active.discount_ablation(np.asarray([0.5, 1.2])))()
+    with pytest.raises(ValueError, match="discount: expected"):
+        jax.jit(lambda: active.paper_q(1.5))()

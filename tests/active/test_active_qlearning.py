@@ -182,10 +182,26 @@ def test_errors(kwargs, message):
         "rewards": np.zeros((3, 2)),
         "discount": 0.8,
     } | kwargs
+
+    def call():
+        return active.value_iteration(
+            args["transitions"],
+            args["rewards"],
+            args["discount"],
+            allowed=args.get("allowed"),
+            terminal=args.get("terminal"),
+        )
+
     # Shape and dtype errors are raised by the function or, in the tests, first by the
     # run-time jaxtyping check; both name the argument.
     with pytest.raises((ValueError, TypeCheckError), match=message):
-        active.value_iteration(
+        call()
+    # Closed over by a jitted function the arrays are concrete: the same errors.
+    with pytest.raises((ValueError, TypeCheckError), match=message):
+        jax.jit(call)()
+    with pytest.raises((ValueError, TypeCheckError), match=message):
+        active.q_learning(
+            jax.random.key(0),
             args["transitions"],
             args["rewards"],
             args["discount"],
@@ -202,3 +218,41 @@ def test_q_learning_errors():
         active.q_learning(jax.random.key(0), p, r, episodes=0)
     with pytest.raises((ValueError, TypeCheckError), match="reward_matrix"):
         active.graph_mdp(np.zeros((2, 3)))
+
+
+def test_under_jit_with_closed_over_arrays():
+    # The MDP closed over by a jitted function (concrete NumPy or JAX arrays) is checked and
+    # solved as in an eager call; passed as arguments (traced) the value checks are skipped.
+    transitions, rewards, allowed = active.graph_mdp(graph_rewards())
+    p, r = random_mdp(5)
+    terminal = jnp.asarray([False, False, True, False, False])
+    cases = [
+        (np.asarray(transitions), np.asarray(rewards), 0.8, np.asarray(allowed), None),
+        (p, r, 0.9, None, terminal),
+        (p, r, 1.0, None, terminal),
+    ]
+    for t, rw, discount, ok, end in cases:
+        eager = active.value_iteration(t, rw, discount, allowed=ok, terminal=end, tol=1e-13)
+        jitted = jax.jit(
+            lambda t=t, rw=rw, d=discount, ok=ok, end=end: active.value_iteration(
+                t, rw, d, allowed=ok, terminal=end, tol=1e-13
+            )
+        )()
+        traced = jax.jit(
+            lambda t, rw, d, ok, end: active.value_iteration(
+                t, rw, d, allowed=ok, terminal=end, tol=1e-13
+            )
+        )(t, rw, discount, ok, end)
+        for res in (jitted, traced):
+            np.testing.assert_array_equal(np.asarray(res.q), np.asarray(eager.q))
+            assert int(res.iterations) == int(eager.iterations) and bool(res.converged)
+    # The optimum against the independent policy evaluation, from the jitted call.
+    res = jax.jit(lambda: active.value_iteration(p, r, 0.9, terminal=terminal, tol=1e-13))()
+    policy = np.asarray(active.greedy_policy(res.q))
+    np.testing.assert_allclose(np.asarray(res.q), policy_q(p, r, 0.9, policy, terminal), atol=1e-9)
+    key = jax.random.key(0)
+    eager = active.q_learning(key, transitions, rewards, 0.8, allowed=allowed, episodes=200)
+    jitted = jax.jit(
+        lambda: active.q_learning(key, transitions, rewards, 0.8, allowed=allowed, episodes=200)
+    )()
+    np.testing.assert_array_equal(np.asarray(jitted.q), np.asarray(eager.q))

@@ -6,6 +6,7 @@ Table 2 (the next best views), and the discount ablation."""
 
 import math
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -145,22 +146,25 @@ def paper_mdp(
     return transitions, rewards, allowed, terminal
 
 
-def paper_q(discount: float = 0.8) -> Float[Array, "6 6"]:
+def paper_q(discount: float | Float[ArrayLike, ""] = 0.8) -> Float[Array, "6 6"]:
     """The paper's Table 1 recomputed: the fixed point of eq. 3, Q(s, s') = R + discount
     max_s'' Q(s', s''), on `paper_mdp()` by `value_iteration` (GP terminal), in percent of its
     largest entry (`normalized_q`). With `discount` = 0.8 it equals `PAPER_TABLE1` exactly.
 
     **Arguments:**
 
-    - `discount`: eta, in [0, 1] (1 is allowed: GP is terminal).
+    - `discount`: eta, in [0, 1] (1 is allowed: GP is terminal); may be traced (`jax.vmap`).
 
     **Returns:** `(6, 6)` Q, rows s and columns s' in `PAPER_STATES` order.
     """
     transitions, rewards, allowed, terminal = paper_mdp()
     result = value_iteration(transitions, rewards, discount, allowed=allowed, terminal=terminal)
+    q = normalized_q(result.q)
+    if isinstance(result.converged, jax.core.Tracer):  # under jit or vmap: a run-time check
+        return eqx.error_if(q, ~result.converged, "paper_q: value iteration did not converge")
     if not bool(result.converged):
         raise RuntimeError(f"paper_q: value iteration did not converge (discount {discount})")
-    return normalized_q(result.q)
+    return q
 
 
 def _ranked(q, tol: float) -> dict[str, list[tuple[float, str]]]:
@@ -273,11 +277,15 @@ def discount_ablation(
     tie rule; GP's is GP, its only edge).
     """
     transitions, rewards, allowed, terminal = paper_mdp()
+    if jnp.ndim(discounts) != 1 or jnp.shape(discounts)[0] == 0:
+        raise ValueError(
+            f"discounts: expected a non-empty 1-D array, got shape {jnp.shape(discounts)}"
+        )
+    if not isinstance(discounts, jax.core.Tracer):  # NumPy: concrete under jit as well
+        known = np.asarray(discounts, float)
+        if not np.all((known >= 0) & (known <= 1)):
+            raise ValueError(f"discounts: expected values in [0, 1], got {known}")
     discounts = jnp.asarray(discounts, rewards.dtype)
-    if discounts.ndim != 1 or discounts.shape[0] == 0:
-        raise ValueError(f"discounts: expected a non-empty 1-D array, got shape {discounts.shape}")
-    if not bool(jnp.all((discounts >= 0) & (discounts <= 1))):
-        raise ValueError(f"discounts: expected values in [0, 1], got {np.asarray(discounts)}")
     n = len(PAPER_STATES)
     tie_key = jnp.asarray(
         np.rint(_abs_rotations()).astype(np.int32) * n + np.arange(n, dtype=np.int32)
@@ -292,6 +300,9 @@ def discount_ablation(
         jnp.asarray(1e-10, rewards.dtype),
         jnp.asarray(10_000),
     )
+    if isinstance(converged, jax.core.Tracer):  # under jit or vmap: a run-time check
+        message = "discount_ablation: value iteration did not converge"
+        return eqx.error_if(q, ~jnp.all(converged), message), next_state
     if not bool(jnp.all(converged)):
         raise RuntimeError("discount_ablation: value iteration did not converge")
     return q, next_state

@@ -17,6 +17,7 @@ states one can move to, -1 where there is no edge) as such an MDP.
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, Int, PRNGKeyArray
 
 
@@ -36,45 +37,58 @@ class QResult(eqx.Module):
     residual: Float[Array, ""]
 
 
-def _check_mdp(transitions, rewards, allowed, discount, terminal=None):
-    if transitions.ndim != 3 or transitions.shape[0] != transitions.shape[2]:
-        raise ValueError(f"transitions: expected shape (S, A, S), got {transitions.shape}")
-    s, a, _ = transitions.shape
-    if rewards.shape != (s, a):
-        raise ValueError(f"rewards: expected shape {(s, a)} (states, actions), got {rewards.shape}")
-    if allowed is None:
-        allowed = jnp.ones((s, a), bool)
-    allowed = jnp.asarray(allowed)
-    if allowed.shape != (s, a) or allowed.dtype != jnp.bool_:
+def _known(x) -> np.ndarray | None:
+    """`x` as a NumPy array when its value is known, None when it is traced (jit, vmap, grad).
+    The checks compute with NumPy: under `jax.jit` a jnp operation on a closed-over concrete
+    array gives a tracer, whose `bool` fails."""
+    return None if isinstance(x, jax.core.Tracer) else np.asarray(x)
+
+
+def _check_mdp(transitions, rewards, allowed, discount, terminal) -> Array:
+    """Checks the MDP and returns `allowed` (default all). Shapes are always checked; values
+    only where they are known (not traced)."""
+    shape = jnp.shape(transitions)
+    if len(shape) != 3 or shape[0] != shape[2]:
+        raise ValueError(f"transitions: expected shape (S, A, S), got {shape}")
+    s, a, _ = shape
+    if jnp.shape(rewards) != (s, a):
         raise ValueError(
-            f"allowed: expected a boolean array of shape {(s, a)}, got {allowed.dtype} {allowed.shape}"
+            f"rewards: expected shape {(s, a)} (states, actions), got {jnp.shape(rewards)}"
         )
-    if not isinstance(transitions, jax.core.Tracer):
-        if not bool(jnp.all(jnp.isfinite(transitions))) or not bool(jnp.all(transitions >= 0)):
+    if allowed is None:
+        allowed = np.ones((s, a), bool)
+    if jnp.shape(allowed) != (s, a) or jnp.result_type(allowed) != jnp.bool_:
+        raise ValueError(
+            f"allowed: expected a boolean array of shape {(s, a)}, "
+            f"got {jnp.result_type(allowed)} {jnp.shape(allowed)}"
+        )
+    p, r, ok = _known(transitions), _known(rewards), _known(allowed)
+    if p is not None:
+        if not (np.all(np.isfinite(p)) and np.all(p >= 0)):
             raise ValueError("transitions: expected finite probabilities >= 0")
-        sums = jnp.sum(transitions, axis=-1)
-        bad = allowed & (jnp.abs(sums - 1) > 1e-6)
-        if bool(jnp.any(bad)):
-            si, ai = (int(v[0]) for v in jnp.nonzero(bad))
-            raise ValueError(
-                f"transitions: the row of every allowed (state, action) must sum to 1; "
-                f"state {si}, action {ai} sums to {float(sums[si, ai])}"
-            )
-        if not bool(jnp.all(jnp.any(allowed, axis=1))):
-            si = int(jnp.nonzero(~jnp.any(allowed, axis=1))[0][0])
+        if ok is not None:
+            sums = np.sum(p, axis=-1)
+            bad = ok & (np.abs(sums - 1) > 1e-6)
+            if np.any(bad):
+                si, ai = (int(v[0]) for v in np.nonzero(bad))
+                raise ValueError(
+                    f"transitions: the row of every allowed (state, action) must sum to 1; "
+                    f"state {si}, action {ai} sums to {float(sums[si, ai])}"
+                )
+    if ok is not None:
+        if not np.all(np.any(ok, axis=1)):
+            si = int(np.nonzero(~np.any(ok, axis=1))[0][0])
             raise ValueError(f"allowed: state {si} has no allowed action")
-        if not isinstance(rewards, jax.core.Tracer) and not bool(
-            jnp.all(jnp.isfinite(jnp.where(allowed, rewards, 0)))
-        ):
+        if r is not None and not np.all(np.isfinite(np.where(ok, r, 0))):
             raise ValueError("rewards: expected finite rewards for the allowed actions")
+    d = _known(discount)
+    if d is None:  # under jit, grad or vmap: no value to check
+        return jnp.asarray(allowed)
     # Discount 1 is allowed only with a terminal state: the sum of rewards up to the end of
     # the inspection then has a fixed point (e.g. rewards only on entering the terminal).
-    has_terminal = terminal is not None and (
-        isinstance(terminal, jax.core.Tracer) or bool(jnp.any(terminal))
-    )
-    if isinstance(discount, jax.core.Tracer):  # under jit, grad or vmap: no value to check
-        return allowed
-    discount = float(discount)
+    end = _known(terminal)
+    has_terminal = end is None or bool(np.any(end))
+    discount = float(d)
     if discount == 1 and not has_terminal:
         raise ValueError(
             "discount: 1 needs a terminal state (`terminal` with at least one True entry); "
@@ -84,16 +98,31 @@ def _check_mdp(transitions, rewards, allowed, discount, terminal=None):
         raise ValueError(
             f"discount: expected 0 <= discount < 1 (or 1 with a terminal state), got {discount}"
         )
-    return allowed
+    return jnp.asarray(allowed)
 
 
-def _check_terminal(terminal, s_count: int) -> Array:
-    terminal = jnp.zeros(s_count, bool) if terminal is None else jnp.asarray(terminal)
-    if terminal.shape != (s_count,) or terminal.dtype != jnp.bool_:
+def _check_terminal(terminal, s_count: int):
+    terminal = np.zeros(s_count, bool) if terminal is None else terminal
+    if jnp.shape(terminal) != (s_count,) or jnp.result_type(terminal) != jnp.bool_:
         raise ValueError(
-            f"terminal: expected a boolean array of shape ({s_count},), got {terminal.dtype} {terminal.shape}"
+            f"terminal: expected a boolean array of shape ({s_count},), "
+            f"got {jnp.result_type(terminal)} {jnp.shape(terminal)}"
         )
     return terminal
+
+
+def _checked_mdp(transitions, rewards, discount, allowed, terminal):
+    """The checked MDP as arrays: `(transitions, rewards, allowed, terminal)`, the rewards in
+    the dtype of the transitions. The checks read the inputs as given, so under `jax.jit`
+    closed-over concrete arrays are still checked (a jnp conversion there would trace them)."""
+    shape = jnp.shape(transitions)
+    if len(shape) != 3:
+        raise ValueError(f"transitions: expected shape (S, A, S), got {shape}")
+    terminal = _check_terminal(terminal, shape[0])
+    allowed = _check_mdp(transitions, rewards, allowed, discount, terminal)
+    transitions = jnp.asarray(transitions)
+    rewards = jnp.asarray(rewards, transitions.dtype)
+    return transitions, rewards, allowed, jnp.asarray(terminal)
 
 
 def _masked_max(q: Array, allowed: Array) -> Array:
@@ -168,10 +197,9 @@ def value_iteration(
 
     A `QResult`; `converged` is False when `max_iterations` was reached first.
     """
-    transitions = jnp.asarray(transitions)
-    rewards = jnp.asarray(rewards, transitions.dtype)
-    terminal = _check_terminal(terminal, transitions.shape[0])
-    allowed = _check_mdp(transitions, rewards, allowed, discount, terminal)
+    transitions, rewards, allowed, terminal = _checked_mdp(
+        transitions, rewards, discount, allowed, terminal
+    )
     return _value_iteration(
         transitions,
         rewards,
@@ -261,10 +289,9 @@ def q_learning(
 
     A `QResult` (`residual`: largest change in the last episode).
     """
-    transitions = jnp.asarray(transitions)
-    rewards = jnp.asarray(rewards, transitions.dtype)
-    terminal = _check_terminal(terminal, transitions.shape[0])
-    allowed = _check_mdp(transitions, rewards, allowed, discount, terminal)
+    transitions, rewards, allowed, terminal = _checked_mdp(
+        transitions, rewards, discount, allowed, terminal
+    )
     if not 0 < alpha <= 1:
         raise ValueError(f"alpha: expected 0 < alpha <= 1, got {alpha}")
     if not 0 <= decay <= 1:
