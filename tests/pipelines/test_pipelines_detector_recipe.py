@@ -185,7 +185,7 @@ def test_config_from_table():
         scale_range=(0.5, 2.0)
     )
     assert config_from_table(DetectConfig, {"aspect_bandwidth": "none"}) == DetectConfig()
-    with pytest.raises(ValueError, match="^here expected a table of DetectConfig fields"):
+    with pytest.raises(ValueError, match="^here: expected a table of DetectConfig fields"):
         config_from_table(DetectConfig, [1], "here")
     with pytest.raises(ValueError, match="^DetectConfig.keypoint_box_weight: expected"):
         config_from_table(DetectConfig, {"keypoint_box_weight": 2.0})

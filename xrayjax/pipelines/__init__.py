@@ -2,7 +2,6 @@
 
 from ._detector_recipe import (
     DetectorRecipe as DetectorRecipe,
-    config_from_table as config_from_table,
     detector_recipe as detector_recipe,
 )
 from ._paper_references import (
@@ -34,6 +33,7 @@ from ._protocol import (
     state_counts as state_counts,
 )
 from ._recipes import (
+    config_from_table as config_from_table,
     dumps_recipe as dumps_recipe,
     load_recipe as load_recipe,
     recipe_dirs as recipe_dirs,

@@ -7,14 +7,11 @@ import contextlib
 import dataclasses
 import hashlib
 import json
-import math
 import os
 import pathlib
 import sys
 import threading
 import time
-import types
-import typing
 import warnings
 import zipfile
 from collections.abc import Callable
@@ -47,7 +44,7 @@ from xrayjax.detection import (
     save as save_model,
 )
 
-from ._recipes import load_recipe, recipe_path
+from ._recipes import _Reader, load_recipe, recipe_path
 
 # Stage scans of the threat alone for the transition model: 10 degree steps at these tilts.
 SCAN_STEP_DEG = 10.0
@@ -101,103 +98,7 @@ _SETTINGS = (
     "detect",
     "inspection",
 )
-_RECORD = ("name", "chosen_by", "split", "development", "path")
-
-
-class _Reader:
-    """Values of one recipe file, checked, with errors naming the file and the key."""
-
-    def __init__(self, path: str):
-        self.name = pathlib.Path(path).name
-
-    def fail(self, key: str, expected: str, value: Any):
-        raise ValueError(f"recipe {self.name}: {key}: expected {expected}, got {value!r}")
-
-    def number(self, key: str, value: Any, positive: bool = False) -> float:
-        if isinstance(value, bool) or not isinstance(value, int | float) or math.isnan(value):
-            self.fail(key, "a number", value)
-        if positive and not value > 0:
-            self.fail(key, "a number > 0", value)
-        return float(value)
-
-    def integer(self, key: str, value: Any) -> int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            self.fail(key, "an integer", value)
-        return int(value)
-
-    def listed(self, key: str, value: Any) -> list:
-        if not isinstance(value, list):
-            self.fail(key, "a list", value)
-        return value
-
-    def seeds(self, key: str, value: Any) -> tuple[int, ...]:
-        seeds = tuple(self.integer(key, s) for s in self.listed(key, value))
-        if any(s < 0 for s in seeds):
-            self.fail(key, "seeds >= 0", value)
-        return seeds
-
-    def angles(self, key: str, value: Any) -> tuple[float, ...]:
-        if not self.listed(key, value):
-            self.fail(key, "a non-empty list of angles (degrees)", value)
-        return tuple(self.number(key, a) for a in value)
-
-    def poses(self, key: str, value: Any) -> tuple[tuple[float, float], ...]:
-        pairs = self.listed(key, value)
-        if not pairs or any(not isinstance(p, list) or len(p) != 2 for p in pairs):
-            self.fail(key, "a non-empty list of [stage angle, tilt] pairs (degrees)", value)
-        return tuple((self.number(key, g), self.number(key, t)) for g, t in pairs)
-
-    def field(self, key: str, hint: Any, value: Any) -> Any:
-        """A value of a configuration field of type `hint` ("none" for None)."""
-        args = typing.get_args(hint)
-        if typing.get_origin(hint) in (typing.Union, types.UnionType) and type(None) in args:
-            if value == "none":
-                return None
-            (inner,) = (a for a in args if a is not type(None))
-            return self.field(key, inner, value)
-        if hint is bool:
-            if not isinstance(value, bool):
-                self.fail(key, "true or false", value)
-            return value
-        if hint is int:
-            return self.integer(key, value)
-        if hint is float:
-            return self.number(key, value)
-        if hint is str:
-            if not isinstance(value, str):
-                self.fail(key, "a string", value)
-            return value
-        if typing.get_origin(hint) is tuple:
-            items = self.listed(key, value)
-            if len(args) == 2 and args[1] is Ellipsis:
-                return tuple(self.field(key, args[0], v) for v in items)
-            if len(items) != len(args):
-                self.fail(key, f"a list of {len(args)} values", value)
-            return tuple(self.field(key, a, v) for a, v in zip(args, items, strict=True))
-        raise TypeError(f"recipe {self.name}: {key}: cannot read a {hint} from a recipe")
-
-    def config(self, table: str, cls: type, values: Any, **fixed: Any) -> Any:
-        """`cls(**values, **fixed)`, every value checked against the field's type."""
-        if not isinstance(values, dict):
-            self.fail(f"[{table}]", f"a table of {cls.__name__} fields", values)
-        hints = typing.get_type_hints(cls)
-        fields = {f.name for f in dataclasses.fields(cls)}
-        for key in values:
-            if key not in fields:
-                raise ValueError(
-                    f"recipe {self.name}: [{table}] {key}: not a {cls.__name__} field "
-                    f"(known: {', '.join(sorted(fields))})"
-                )
-            if key in fixed:
-                raise ValueError(
-                    f"recipe {self.name}: [{table}] {key}: set by the twin system "
-                    f"({key} = {fixed[key]!r}); leave it out"
-                )
-        kwargs = {k: self.field(f"[{table}] {k}", hints[k], v) for k, v in values.items()}
-        try:
-            return cls(**kwargs, **fixed)
-        except (ValueError, TypeError) as error:
-            raise ValueError(f"recipe {self.name}: [{table}] {error}") from None
+_RECORD = ("name", "chosen_by", "split", "development")
 
 
 def twin_recipe(
@@ -221,22 +122,16 @@ def twin_recipe(
         raise ValueError(f"kind: expected one of {sim.THREATS}, got {kind!r}")
     data = load_recipe(f"twin-{kind}" if recipe is None else recipe)
     read = _Reader(data["path"])
-    known = (*_SETTINGS, "quick", *_RECORD)
-    for key in data:
-        if key not in known:
-            raise ValueError(
-                f"recipe {read.name}: {key}: not a twin recipe key (known: {', '.join(known[:-1])})"
-            )
+    settings = {key: value for key, value in data.items() if key != "path"}
+    read.keys("", settings, (*_SETTINGS, "quick", *_RECORD), "a twin recipe key")
     missing = [key for key in _SETTINGS if key not in data]
     if missing:
-        raise ValueError(f"recipe {read.name}: missing {', '.join(missing)}")
+        raise read.error("", f"missing {', '.join(missing)}")
     if quick:
-        variant = data.get("quick")
-        if not isinstance(variant, dict):
-            raise ValueError(f"recipe {read.name}: quick: expected a [quick] table")
+        variant = read.table("quick", data.get("quick"), "a [quick] table")
         for key, value in variant.items():
             if key not in _SETTINGS or key == "kind":
-                raise ValueError(f"recipe {read.name}: [quick] {key}: not a setting it can replace")
+                raise read.error(f"[quick] {key}", "not a setting it can replace")
             if key in ("train", "detect", "inspection"):
                 base = data.get(key)
                 if not isinstance(base, dict) or not isinstance(value, dict):
@@ -246,18 +141,21 @@ def twin_recipe(
     if data["kind"] != kind:
         read.fail("kind", f"{kind!r} (asked for the {kind} recipe)", data["kind"])
     threshold = read.number("score_threshold", data["score_threshold"])
+    system = "the twin system"
     return TwinRecipe(
         kind=kind,
         train_poses=read.poses("train_poses", data["train_poses"]),
-        train=read.config("train", TrainConfig, data["train"]),
-        detect=read.config("detect", DetectConfig, data["detect"], threshold=0.0),
+        train=read.config("[train]", TrainConfig, data["train"]),
+        detect=read.config("[detect]", DetectConfig, data["detect"], {"threshold": 0.0}, system),
         clutter_seeds=read.seeds("clutter_seeds", data["clutter_seeds"]),
         negative_seeds=read.seeds("negative_seeds", data["negative_seeds"]),
         reference_gammas=read.angles("reference_gammas", data["reference_gammas"]),
-        pose_max_distance=read.number("pose_max_distance", data["pose_max_distance"], True),
+        pose_max_distance=read.number(
+            "pose_max_distance", data["pose_max_distance"], 0.0, above=True
+        ),
         score_threshold=threshold,
         inspection=read.config(
-            "inspection", InspectionConfig, data["inspection"], threshold=threshold
+            "[inspection]", InspectionConfig, data["inspection"], {"threshold": threshold}, system
         ),
     )
 
