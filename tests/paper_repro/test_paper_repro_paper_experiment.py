@@ -5,43 +5,17 @@ import json
 
 import numpy as np
 import pytest
+from scripted_sequences import TRUTH, N, sequence, view
 
-from xrayjax import pipelines, sim
-
-N = 36
-RIG = sim.Rig()
-POSITIONS = 10.0 * np.arange(N)
-PS = np.stack([np.asarray(RIG.projection(np.deg2rad(g))) for g in POSITIONS])
-TRUTH = np.tile(np.array([100.0, 100.0, 200.0, 220.0]), (N, 1))
-
-
-def view(boxes, scores, states):
-    boxes = np.asarray(boxes, float).reshape(-1, 4)
-    centres = 0.5 * (boxes[:, :2] + boxes[:, 2:])
-    return pipelines.ViewRecord(
-        boxes,
-        np.asarray(scores, float),
-        tuple(states),
-        np.zeros(len(states)),
-        {c: centres for c in pipelines.CENTERS},
-    )
+from xrayjax import pipelines
 
 
 def test_choose_separates_true_detections_from_false_alarms(paper_experiment):
     # True detections score 5 in every view; the threat-free bag holds a false alarm of
     # score 1 in every view: only a threshold above 1 and at most 5 keeps F1 = 1.
-    threat = pipelines.RecordedSequence(
-        "t",
-        POSITIONS,
-        PS,
-        TRUTH,
-        None,
-        tuple(view([TRUTH[0]], [5.0], ["GP"]) for _ in range(N)),
-    )
+    threat = sequence([view([TRUTH[0]], [5.0], ["GP"]) for _ in range(N)], name="t")
     far = [400.0, 300.0, 450.0, 380.0]
-    free = pipelines.RecordedSequence(
-        "f", POSITIONS, PS, None, None, tuple(view([far], [1.0], ["GP"]) for _ in range(N))
-    )
+    free = sequence([view([far], [1.0], ["GP"]) for _ in range(N)], truth=None, name="f")
     settings, grid = paper_experiment.choose([threat, free], pipelines.paper_policy(), True)
     t = settings["plain"]["score_threshold"]
     assert 1.0 < t <= 5.0

@@ -3,33 +3,10 @@ bootstrap, on scripted sequences whose outcomes are known by construction."""
 
 import numpy as np
 import pytest
+from scripted_sequences import EMPTY, POSITIONS, PS, TRUTH, N, sequence, view
 
-from xrayjax import active, pipelines, sim
+from xrayjax import active, pipelines
 
-N = 36  # positions every 10 degrees
-RIG = sim.Rig()
-POSITIONS = 10.0 * np.arange(N)
-PS = np.stack([np.asarray(RIG.projection(np.deg2rad(g))) for g in POSITIONS])
-TRUTH = np.tile(np.array([100.0, 100.0, 200.0, 220.0]), (N, 1))
-
-
-def view(boxes, scores, states, distances=None):
-    boxes = np.asarray(boxes, float).reshape(-1, 4)
-    centres = 0.5 * (boxes[:, :2] + boxes[:, 2:])
-    return pipelines.ViewRecord(
-        boxes,
-        np.asarray(scores, float),
-        tuple(states),
-        np.zeros(len(states)) if distances is None else np.asarray(distances, float),
-        {c: centres for c in pipelines.CENTERS},
-    )
-
-
-def sequence(views, truth=TRUTH, name="s"):
-    return pipelines.RecordedSequence(name, POSITIONS, PS, truth, None, tuple(views))
-
-
-EMPTY = view(np.zeros((0, 4)), [], [])
 POLICY = {"DE1": [-30.0], "D1": [60.0], "DE2": [30.0], "D2": [-60.0], "ND": [60.0]}
 
 
