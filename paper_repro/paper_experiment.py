@@ -69,6 +69,10 @@ PAPER = {  # Tables 3 and 4 (Pr, Re, F1 at a_o > 0.3, 0.4, 0.5)
 }
 # The quick run's reference poses: the face-on alpha and two betas of each gamma group.
 SMALL_REFERENCES = {"alphas": (180.0,), "betas": (0.0, 60.0)}
+# The D moves the development grid chooses from (PaperLoopConfig.nd_move), the paper's
+# "arbitrary new position" first (a tie keeps it).
+ND_MOVES = ("new", "spread")
+PLAIN_KEYS = ("score_threshold", "pose_max_distance", "nd_move")
 ROWS = (  # label, strategy, G
     ("single view", "single", False),
     ("Q-active", "q", False),
@@ -175,7 +179,9 @@ def evaluate(seqs, settings, policy, rows=ROWS, thetas=pipelines.THETAS, boot=0)
 
 def choose(seqs, policy, small):
     """Grid search on the development sequences (the only place settings are chosen): the
-    score threshold and pose-distance cut by the F1 at a_o > 0.3 of Q-active; then, for the
+    score threshold, pose-distance cut and D move (`ND_MOVES`: after no detection, a new
+    position drawn at random or the one farthest from those seen) by the F1 at a_o > 0.3 of
+    Q-active; then, for the
     rows with G, the score threshold, d0 / d1 tolerances and the centre of mass by the F1 of
     Q-active + G. The F1 counts the final detections of the threat-free bags' inspections as
     false positives too (`f1_all`). Ties go to the earlier grid point (lower threshold,
@@ -191,18 +197,15 @@ def choose(seqs, policy, small):
     ) + [float("inf")]
     grid_plain = []
     base_g = {"eps0": 10.0, "eps1": 20.0, "center": "box"}
-    for t, c in itertools.product(thresholds, cuts):
-        settings = {
-            "plain": {"score_threshold": t, "pose_max_distance": c},
-            "G": {**base_g, "score_threshold": t, "pose_max_distance": c},
-        }
+    for t, c, nd in itertools.product(thresholds, cuts, ND_MOVES):
+        plain = {"score_threshold": t, "pose_max_distance": c, "nd_move": nd}
+        settings = {"plain": plain, "G": {**base_g, **plain}}
         f1 = evaluate(seqs, settings, policy, rows=(("Q-active", "q", False),), thetas=(0.3,))[
             "Q-active"
         ]["prf"][0]
         grid_plain.append(
             {
-                "score_threshold": t,
-                "pose_max_distance": c,
+                **plain,
                 **{k: f1[k] for k in ("pr", "re", "f1", "f1_all", "false_alarms")},
             }
         )
@@ -213,10 +216,11 @@ def choose(seqs, policy, small):
     g_thresholds = sorted({*thresholds[::2], best_plain["score_threshold"]})
     for t, (e0, e1), ctr in itertools.product(g_thresholds, eps, centers):
         settings = {
-            "plain": {k: best_plain[k] for k in ("score_threshold", "pose_max_distance")},
+            "plain": {k: best_plain[k] for k in PLAIN_KEYS},
             "G": {
                 "score_threshold": t,
                 "pose_max_distance": best_plain["pose_max_distance"],
+                "nd_move": best_plain["nd_move"],
                 "eps0": e0,
                 "eps1": e1,
                 "center": ctr,
@@ -236,10 +240,11 @@ def choose(seqs, policy, small):
         )
     best_g = max(grid_g, key=lambda g: g["f1_all"])
     settings = {
-        "plain": {k: best_plain[k] for k in ("score_threshold", "pose_max_distance")},
+        "plain": {k: best_plain[k] for k in PLAIN_KEYS},
         "G": {
             "score_threshold": best_g["score_threshold"],
             "pose_max_distance": best_plain["pose_max_distance"],
+            "nd_move": best_plain["nd_move"],
             "eps0": best_g["eps0"],
             "eps1": best_g["eps1"],
             "center": best_g["center"],
@@ -421,7 +426,9 @@ def write(report, args):
             "",
             f"Settings: score threshold {s['plain']['score_threshold']:g} (with G {s['G']['score_threshold']:g}), "
             f"pose distance cut {s['plain']['pose_max_distance']:g}, d0 < {s['G']['eps0']:g} px, "
-            f"d1 < {s['G']['eps1']:g} px, centre of mass: {s['G']['center']}. Detection and pose "
+            f"d1 < {s['G']['eps1']:g} px, centre of mass: {s['G']['center']}, move after no "
+            f"detection: {s['plain'].get('nd_move', 'new')} (with G {s['G'].get('nd_move', 'new')}). "
+            "Detection and pose "
             f"estimation {e['seconds_per_view']:.2f} s per view; time per inspection (views x that + loop): "
             + ", ".join(f"{k} {r['seconds_per_inspection']:.2f} s" for k, r in e["rows"].items())
             + " (paper: at most 70-80 s).",

@@ -54,8 +54,9 @@ def method_from_settings(
     label: str, strategy: str, validate: bool, settings: Mapping[str, Mapping]
 ) -> Method:
     """A `Method` from a recipe's per-threat settings: `settings["plain"]` (score_threshold,
-    pose_max_distance) for the rows without G, `settings["G"]` (the same and eps0, eps1,
-    center) for the rows with G (e.g. recipes/twin-paper-protocol.toml)."""
+    pose_max_distance, and optionally nd_move) for the rows without G, `settings["G"]` (the
+    same and eps0, eps1, center) for the rows with G (e.g. recipes/twin-paper-protocol.toml).
+    A table without nd_move takes `PaperLoopConfig`'s."""
     s = settings["G" if validate else "plain"]
     loop = PaperLoopConfig(
         strategy=strategy,
@@ -63,6 +64,7 @@ def method_from_settings(
         threshold=float(s["score_threshold"]),
         eps0=float(settings["G"]["eps0"]),
         eps1=float(settings["G"]["eps1"]),
+        nd_move=s.get("nd_move", PaperLoopConfig.nd_move),
     )
     return Method(label, loop, settings["G"]["center"], float(s["pose_max_distance"]))
 
