@@ -1,5 +1,7 @@
 """Bags, threats, ground-truth boxes, visibility and sequences of the twin."""
 
+import logging
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -57,21 +59,18 @@ def test_bag_line_integrals_match_the_numpy_reference_without_windows(bag):
     np.testing.assert_allclose(L, reference, rtol=1e-9, atol=1e-9)
 
 
-def _compilations(caplog):
-    return sum(
-        "Compiling" in r.getMessage()
-        and any(n in r.getMessage() for n in ("_line_integrals", "_threat_box"))
-        for r in caplog.records
-    )
+def _compilations(caplog) -> int:
+    """The XLA compilations `jax.log_compiles` has reported so far, of any function."""
+    return sum(r.getMessage().startswith("Compiling ") for r in caplog.records)
 
 
 def test_bags_share_one_compiled_renderer_and_padding_changes_nothing(bag, caplog):
-    import logging
-
     key = jax.random.key(8)
     other = sim.make_bag(key, threat="handgun", n_clutter=6, textures="procedural")
-    assert jax.tree.structure(other) == jax.tree.structure(bag)
-    assert [x.shape for x in jax.tree.leaves(other)] == [x.shape for x in jax.tree.leaves(bag)]
+    smaller = sim.make_bag(jax.random.key(9), threat="handgun", n_clutter=2, difficulty=0.0)
+    for scene in (other, smaller):
+        assert jax.tree.structure(scene) == jax.tree.structure(bag)
+        assert [x.shape for x in jax.tree.leaves(scene)] == [x.shape for x in jax.tree.leaves(bag)]
     unpadded = sim.make_bag(key, threat="handgun", n_clutter=6, layout=None)
     assert sum(x.size for x in jax.tree.leaves(unpadded)) < sum(
         x.size for x in jax.tree.leaves(other)
@@ -83,11 +82,15 @@ def test_bags_share_one_compiled_renderer_and_padding_changes_nothing(bag, caplo
         before = _compilations(caplog)
         L = np.asarray(sim.line_integrals(other, RIG, 0.3))
         box = np.asarray(sim.threat_box(other, RIG, 0.3))
-        assert _compilations(caplog) == before  # a new bag: no new compilation
+        L_smaller = np.asarray(sim.line_integrals(smaller, RIG, 0.3))
+        np.asarray(sim.threat_box(smaller, RIG, 0.3))
+        # Other bags, of other sizes: nothing compiled at all.
+        assert _compilations(caplog) == before
         L_unpadded = np.asarray(sim.line_integrals(unpadded, RIG, 0.3))
         box_unpadded = np.asarray(sim.threat_box(unpadded, RIG, 0.3))
         assert _compilations(caplog) > before  # the counter sees compilations
     assert not np.allclose(L, np.asarray(L_bag))
+    assert not np.allclose(L_smaller, L)
     assert not np.allclose(box, np.asarray(box_bag))
     assert L.max() > 5.0
     # placeholders and wider windows add nothing: same sums in another order
