@@ -24,8 +24,13 @@ def _safe_sqrt(x):
 
 
 def _relu(x, tau: float | Array, soft: bool):
+    """max(x, 0), or with `soft` a ramp smoothed over [0, tau]: exactly 0 for x <= 0 and x for
+    x >= tau, tau u^3 (6 - 8 u + 3 u^2) with u = x / tau between (twice continuously
+    differentiable, increasing, never above max(x, 0)). A softplus instead would leave
+    tau log 2 on every ray that misses (a halo over each object's window)."""
     if soft:
-        return tau * jax.nn.softplus(x / tau)
+        u = jnp.clip(x / tau, 0.0, 1.0)
+        return jnp.where(x >= tau, x, tau * u**3 * (6.0 - 8.0 * u + 3.0 * u * u))
     return jnp.maximum(x, 0.0)
 
 
@@ -67,7 +72,9 @@ _BIG = 1e6  # mm; an unbounded interval
 
 
 def _chord(p, d, size, kind, edge):
-    """Exact chord (mm) of unit rays `p + t d` through a primitive of `kind` and `size`."""
+    """Chord (mm) of unit rays `p + t d` through a primitive of `kind` and `size`: exact for
+    `edge` 0; for `edge` > 0 exact where the ray passes about `edge` inside the silhouette (and
+    the chord is at least `edge`), smaller in that band and exactly 0 outside."""
     dtype = size.dtype
     quadric = jnp.asarray(_QUADRIC_AXES, dtype)[kind]
     plane = jnp.asarray(_PLANE_AXES, dtype)[kind]
@@ -358,7 +365,8 @@ def line_integrals(
     mean texture along the chord`. Each object is evaluated in a window around its projection
     (the whole image when the rig is traced). Differentiable with respect to object poses and
     the rig's parameters; with `edge_mm > 0` silhouettes are smoothed over about that many mm
-    (a softplus of the chord), which gives unbiased gradients at edges.
+    inside them (chords exact deeper in, exactly 0 outside, a smooth ramp between), so the
+    line integrals change smoothly as an edge crosses a pixel ray.
 
     **Arguments:**
 
