@@ -71,8 +71,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--recipe",
         default="twin-paper-protocol",
         help="recipe name or TOML file with, per threat, [<threat>.plain] (score_threshold, "
-        "pose_max_distance) and [<threat>.G] (score_threshold, pose_max_distance, eps0, "
-        "eps1, center) and optionally [<threat>.detect] (DetectConfig fields replacing the "
+        "pose_max_distance, optionally nd_move: new or spread) and [<threat>.G] (the same "
+        "and eps0, eps1, center) and optionally [<threat>.detect] (DetectConfig fields replacing the "
         "twin detector's settings); default twin-paper-protocol (written by "
         "paper_repro/paper_experiment.py --choose)",
     )
