@@ -186,3 +186,41 @@ def test_relative_tolerance_equals_the_grown_absolute_one():
         active.multiview_consistency(Ps, xs, valid, sizes=sizes[:, :2], relative=0.1)
     with pytest.raises(ValueError, match="relative"):
         active.multiview_consistency(Ps, xs, valid, sizes=sizes, relative=-1.0)
+
+
+def test_vmap_over_tolerances_equals_eager_calls():
+    # A grid of (eps0, eps1) in one vmapped call, row by row against the eager call with the
+    # same pair and against the brute force; the grid spans keep-nothing to keep-all.
+    Ps, xs, valid = scene(2, (0.0, 15.0, 70.0))
+    eps0, eps1 = (g.ravel() for g in np.meshgrid([0.05, 2.0, 40.0, 400.0], [0.05, 3.0, 300.0]))
+    batched = jax.vmap(
+        lambda e0, e1: active.multiview_consistency(Ps, xs, valid, e0, e1), in_axes=(0, 0)
+    )(eps0, eps1)
+    assert batched.keep.shape == (len(eps0), *valid.shape)
+    for k, (e0, e1) in enumerate(zip(eps0, eps1, strict=True)):
+        eager = active.multiview_consistency(Ps, xs, valid, float(e0), float(e1))
+        for field in ("epipolar", "trifocal", "keep"):
+            np.testing.assert_array_equal(
+                np.asarray(getattr(batched, field)[k]), np.asarray(getattr(eager, field))
+            )
+        epi, tri = brute_force(Ps, xs, valid, e0, e1)
+        np.testing.assert_array_equal(np.asarray(batched.epipolar[k]), epi)
+        if e0 <= 2.0:  # the brute force's triangulation equals the transfer on near-matches only
+            np.testing.assert_array_equal(np.asarray(batched.keep[k]), tri)
+    counts = np.asarray(batched.keep).sum(axis=(1, 2))
+    assert counts.min() < counts.max()  # the tolerances matter on this grid
+    # The relative weight traced as well; traced tolerances skip the value checks only.
+    sizes = np.full(valid.shape, 100.0)
+    grown = jax.jit(
+        lambda w: active.multiview_consistency(Ps, xs, valid, 2.0, 3.0, sizes, relative=w)
+    )(0.2)
+    eager = active.multiview_consistency(Ps, xs, valid, 2.0, 3.0, sizes, relative=0.2)
+    np.testing.assert_array_equal(np.asarray(grown.keep), np.asarray(eager.keep))
+    with pytest.raises(ValueError, match="eps0, eps1"):
+        jax.jit(lambda: active.multiview_consistency(Ps, xs, valid, 2.0, -1.0))()
+    with pytest.raises((ValueError, TypeCheckError), match="eps0"):
+        active.multiview_consistency(Ps, xs, valid, eps0=np.ones(2))
+    bad = xs.copy()
+    bad[1, 2] = np.inf
+    with pytest.raises(ValueError, match="centers: expected finite"):
+        jax.jit(lambda: active.multiview_consistency(Ps, bad, valid))()

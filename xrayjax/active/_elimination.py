@@ -138,14 +138,21 @@ def _consistency(Ps, xs, valid, eps0, eps1, sizes, relative) -> Consistency:
     return Consistency(epipolar=epi, trifocal=tri, keep=keep & valid)
 
 
+def _known_scalar(x, name: str) -> float | None:
+    """A scalar argument's value, or None where it is traced (under jit or vmap)."""
+    if jnp.ndim(x) != 0:
+        raise ValueError(f"{name}: expected a scalar, got shape {jnp.shape(x)}")
+    return None if isinstance(x, jax.core.Tracer) else float(x)
+
+
 def multiview_consistency(
     Ps: Float[ArrayLike, "v 3 4"],
     centers: Float[ArrayLike, "v n 2"],
     valid: Bool[ArrayLike, "v n"],
-    eps0: float = 5.0,
-    eps1: float = 10.0,
+    eps0: float | Float[ArrayLike, ""] = 5.0,
+    eps1: float | Float[ArrayLike, ""] = 10.0,
     sizes: Float[ArrayLike, "v n"] | None = None,
-    relative: float = 0.0,
+    relative: float | Float[ArrayLike, ""] = 0.0,
 ) -> Consistency:
     """Epipolar (d0 < eps0) and trifocal (d1 < eps1) partners of every detection.
 
@@ -166,8 +173,12 @@ def multiview_consistency(
     - `eps0`: epipolar tolerance in pixels (eq. 5); `eps1`: trifocal tolerance (eq. 6).
     - `sizes`: `(V, N)` detection sizes in pixels (default 0); `relative`: their weight.
 
+    `eps0`, `eps1` and `relative` may be traced (e.g. `jax.vmap` over a grid of tolerances);
+    they are checked only where their values are known.
+
     **Returns:** a `Consistency` (epipolar, trifocal, keep).
     """
+    centers_in, valid_in = centers, valid
     Ps, centers = jnp.asarray(Ps), jnp.asarray(centers)
     valid = jnp.asarray(valid)
     if Ps.ndim != 3 or Ps.shape[1:] != (3, 4):
@@ -181,9 +192,13 @@ def multiview_consistency(
         raise ValueError(
             f"valid: expected a boolean array of shape {centers.shape[:2]}, got {valid.dtype} {valid.shape}"
         )
-    if not (eps0 > 0 and eps1 > 0):
+    e0, e1, weight = (
+        _known_scalar(x, name)
+        for x, name in ((eps0, "eps0"), (eps1, "eps1"), (relative, "relative"))
+    )
+    if (e0 is not None and not e0 > 0) or (e1 is not None and not e1 > 0):
         raise ValueError(f"eps0, eps1: expected positive tolerances in pixels, got {eps0}, {eps1}")
-    if not relative >= 0:
+    if weight is not None and not weight >= 0:
         raise ValueError(f"relative: expected a weight >= 0, got {relative}")
     sizes = jnp.zeros(valid.shape, Ps.dtype) if sizes is None else jnp.asarray(sizes, Ps.dtype)
     if sizes.shape != valid.shape:
@@ -191,10 +206,11 @@ def multiview_consistency(
             f"sizes: expected shape {valid.shape} (views, detections), got {sizes.shape}"
         )
     centers = centers.astype(Ps.dtype)
-    if not isinstance(centers, jax.core.Tracer) and not bool(
-        jnp.all(jnp.isfinite(jnp.where(valid[..., None], centers, 0.0)))
-    ):
-        raise ValueError("centers: expected finite centres for the valid detections")
+    # NumPy on the inputs as given: concrete under jax.jit too (jnp would trace them there).
+    if not any(isinstance(x, jax.core.Tracer) for x in (centers_in, valid_in)):
+        c, ok = np.asarray(centers_in, float), np.asarray(valid_in)
+        if not np.all(np.isfinite(np.where(ok[..., None], c, 0.0))):
+            raise ValueError("centers: expected finite centres for the valid detections")
     return _consistency(
         Ps,
         centers,
