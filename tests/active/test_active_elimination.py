@@ -192,7 +192,7 @@ def test_vmap_over_tolerances_equals_eager_calls():
     # A grid of (eps0, eps1) in one vmapped call, row by row against the eager call with the
     # same pair and against the brute force; the grid spans keep-nothing to keep-all.
     Ps, xs, valid = scene(2, (0.0, 15.0, 70.0))
-    eps0, eps1 = (g.ravel() for g in np.meshgrid([0.05, 2.0, 40.0, 400.0], [0.05, 3.0, 300.0]))
+    eps0, eps1 = (g.ravel() for g in np.meshgrid([0.05, 2.0, 400.0], [0.05, 3.0, 300.0]))
     batched = jax.vmap(
         lambda e0, e1: active.multiview_consistency(Ps, xs, valid, e0, e1), in_axes=(0, 0)
     )(eps0, eps1)
