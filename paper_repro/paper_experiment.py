@@ -298,6 +298,41 @@ def pair_separation(seqs, threshold, theta=0.3):
     return out
 
 
+def views_found(seqs, threshold, theta=0.3):
+    """Per bag with the threat, what the detector gives the loop: the share of views whose
+    strongest candidate (score >= threshold) overlaps the ground truth with a_o > theta, the
+    share with any candidate, and the span of stage angles (degrees modulo 180: a view and
+    the view half a turn away see the bag along the same lines) covered by the found views."""
+    out = []
+    for seq in seqs:
+        if seq.truth is None:
+            continue
+        found, any_ = [], []
+        for i, v in enumerate(seq.views):
+            keep = v.scores >= threshold
+            any_.append(bool(keep.any()))
+            found.append(
+                bool(keep.any())
+                and float(np.asarray(iou_matrix(v.boxes[keep][:1], seq.truth[i][None]))[0, 0])
+                > theta
+            )
+        step = float(seq.positions_deg[1] - seq.positions_deg[0])
+        half = {
+            round(float(g) % 180.0 / step)
+            for g, f in zip(seq.positions_deg, found, strict=True)
+            if f
+        }
+        out.append(
+            {
+                "bag": seq.name,
+                "found": float(np.mean(found)),
+                "any": float(np.mean(any_)),
+                "span_mod_180_deg": step * len(half),
+            }
+        )
+    return out
+
+
 def pose_confusion(seqs, threshold, cut):
     true, est = [], []
     for seq in seqs:
@@ -369,6 +404,7 @@ def run_kind(kind, args, report, recipe):
     )
     entry["confusion"] = {"labels": list(labels), "matrix": cm.tolist()}
     entry["separation"] = pair_separation(seqs, 0.0)
+    entry["views_found"] = views_found(seqs, settings["plain"]["score_threshold"])
     entry["runtime_s"] = time.time() - t0
     report[kind] = entry
     return settings, entry
@@ -453,6 +489,22 @@ def write(report, args):
         ]
         for lab, row in zip(e["confusion"]["labels"], e["confusion"]["matrix"], strict=True):
             L.append(f"| {lab} | " + " | ".join(str(v) for v in row) + " |")
+        L += [
+            "",
+            "What the detector gives the loop, per bag with the threat (score threshold of the rows "
+            "without G): views whose strongest detection is the threat (a_o > 0.3), views with "
+            "any detection, and the stage angles (modulo 180 degrees) those true views cover. "
+            "An inspection sees at most 1 + D_max = 4 views before its first detection, so a "
+            "bag whose true views span little of the half turn is missed from most starts:",
+            "",
+            "| bag | true views | views with a detection | span of the true views (deg, mod 180) |",
+            "|---|---|---|---|",
+        ]
+        for f in e["views_found"]:
+            L.append(
+                f"| {f['bag']} | {100 * f['found']:.1f}% | {100 * f['any']:.1f}% | "
+                f"{f['span_mod_180_deg']:g} |"
+            )
         L += [
             "",
             "d0 / d1 (px) of all recorded candidates (up to 5 per view, any score) in views 10 / 20 degrees apart, by centre of mass (10th / 50th / 90th percentile; true: all on the threat, a_o > 0.3):",
