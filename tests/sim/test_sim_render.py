@@ -6,25 +6,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 import xraylib
+from pixel_rays import pixel_rays
 
 from xrayjax import sim
 from xrayjax.geometry import project
 
 ENERGY = 60.0
 RIG = sim.Rig(binning=16, energy_kev=ENERGY)  # 138 x 168 pixels of 2.56 mm
-
-
-def _rays(P, shape):
-    """Camera centre and unit ray directions of every pixel, from P alone (NumPy)."""
-    P = np.asarray(P)
-    M, p4 = P[:, :3], P[:, 3]
-    centre = -np.linalg.solve(M, p4)
-    rows, cols = shape
-    v, u = np.mgrid[0:rows, 0:cols]
-    pix = np.stack([u, v, np.ones_like(u)], -1).astype(float)
-    d = pix @ np.linalg.inv(M).T
-    d /= np.linalg.norm(d, axis=-1, keepdims=True)
-    return centre, d
 
 
 def _rotation(angles):
@@ -95,7 +83,7 @@ def _sampled_chord(centre, d, target, radius, inside, n=4000):
 def test_sphere_chord_is_exact(shapes_scene):
     gamma = 0.7
     L = np.asarray(sim.line_integrals(shapes_scene, RIG, gamma))
-    centre, d = _rays(RIG.projection(gamma), RIG.image_shape)
+    centre, d = pixel_rays(RIG.projection(gamma), RIG.image_shape)
     c, r = np.asarray(SPHERE[0]), SPHERE[1]
     foot = centre + ((c - centre) @ d.reshape(-1, 3).T).reshape(d.shape[:2])[..., None] * d
     dist2 = np.sum((foot - c) ** 2, axis=-1)
@@ -143,7 +131,7 @@ def test_box_cylinder_and_shell_chords_match_dense_sampling(shapes_scene, which)
     gamma = 0.7
     L = np.asarray(sim.line_integrals(shapes_scene, RIG, gamma))
     P = RIG.projection(gamma)
-    centre, d = _rays(P, RIG.image_shape)
+    centre, d = pixel_rays(P, RIG.image_shape)
     table = np.asarray(sim.mu_table(ENERGY))
     if which == "box":
         target, radius = BOX[0], 46.0
@@ -207,7 +195,7 @@ def test_centroid_of_small_sphere_lies_at_its_projection():
             assert np.linalg.norm(centroid - uv) < 0.5
 
 
-def test_projection_agrees_with_pixel_rays():
+def test_projection_agrees_with_pixelpixel_rays():
     P = np.asarray(RIG.projection(1.3, 0.2))
     R, t = (np.asarray(a) for a in RIG.pose(1.3, 0.2))
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
@@ -244,7 +232,7 @@ def test_face_on_slab_reproduces_its_image():
     rows, cols = rig.image_shape
     r0, c0 = (rows - 40) // 2, (cols - 60) // 2
     mu = float(sim.mu_table(ENERGY)[sim.material_index("aluminium")])
-    centre, d = _rays(rig.projection(0.0), rig.image_shape)
+    centre, d = pixel_rays(rig.projection(0.0), rig.image_shape)
     secant = 1.0 / np.abs(d[..., 1])  # slab normal is the object Y axis
     got = L[r0 : r0 + 40, c0 : c0 + 60] / (mu * thickness * secant[r0 : r0 + 40, c0 : c0 + 60])
     # samples along the oblique chord move at most width/2 * tan(theta) off the texel centre
@@ -291,7 +279,7 @@ def test_relief_slab_matches_dense_sampling_and_converges():
         )
         return solid * fade(local[..., 0], half[0], cols) * fade(local[..., 1], half[1], 12)
 
-    centre, d = _rays(RIG.projection(gamma), RIG.image_shape)
+    centre, d = pixel_rays(RIG.projection(gamma), RIG.image_shape)
     rows, cols_img = RIG.image_shape
     v, u = np.mgrid[0:rows, 0:cols_img]
     uv = _project_numpy(RIG.projection(gamma), (0.0, 0.0, 0.0))

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from finite_differences import assert_derivative, central_jacobian
+from pixel_rays import pixel_rays
 
 from xrayjax import sim
 
@@ -18,21 +19,9 @@ RIG = sim.Rig(binning=32, energy_kev=ENERGY)  # 69 x 84 pixels of 5.12 mm
 FINE = sim.Rig(binning=8, energy_kev=ENERGY)  # 276 x 336 pixels of 1.28 mm
 
 
-def _rays(P, shape):
-    """Camera centre and unit ray directions of every pixel, from P alone (NumPy)."""
-    P = np.asarray(P)
-    M, p4 = P[:, :3], P[:, 3]
-    centre = -np.linalg.solve(M, p4)
-    rows, cols = shape
-    v, u = np.mgrid[0:rows, 0:cols]
-    pix = np.stack([u, v, np.ones_like(u)], -1).astype(float)
-    d = pix @ np.linalg.inv(M).T
-    return centre, d / np.linalg.norm(d, axis=-1, keepdims=True)
-
-
 def _sphere_distances(rig, gamma, center):
     """Distance (mm) from `center` to every pixel's ray."""
-    centre, d = _rays(rig.projection(gamma), rig.image_shape)
+    centre, d = pixel_rays(rig.projection(gamma), rig.image_shape)
     along = (center - centre) @ d.reshape(-1, 3).T
     foot = centre + along.reshape(d.shape[:2])[..., None] * d
     return np.linalg.norm(foot - center, axis=-1)
@@ -67,7 +56,7 @@ def test_rendered_box_closed_form():
     center, half, gamma = np.array([5.0, 10.0, -8.0]), np.array([25.0, 15.0, 35.0]), 0.6
     scene = sim.make_scene([sim.box(center, half, "aluminium")])
     soft = np.asarray(sim.line_integrals(scene, FINE, gamma, edge_mm=EDGE))
-    centre, d = _rays(FINE.projection(gamma), FINE.image_shape)
+    centre, d = pixel_rays(FINE.projection(gamma), FINE.image_shape)
     with np.errstate(divide="ignore"):
         t1 = (center - half - centre) / d
         t2 = (center + half - centre) / d
