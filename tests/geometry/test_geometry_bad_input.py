@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 from scenes_geometry import fundamental_np, project_np, random_points, random_views
+from scipy.optimize import least_squares
 
 from xrayjax import geometry as g
 
@@ -236,32 +237,66 @@ def test_checked_triangulation_agrees_with_opencv(seed):
     np.testing.assert_allclose(got, X, atol=1e-6)
 
 
-def test_noisy_triangulation_reprojects_like_opencv():
-    """With 0.3 px noise (OpenCV weights the rows otherwise, so the points differ) the
-    reprojection RMS of 100 random two-view problems is OpenCV's in the median and within
-    10% of it at the 90th percentile (a few near-degenerate problems reproject much worse:
-    a known limit of the linear method's weighting, not hidden here by a loose bound)."""
-    tri = jax.jit(jax.vmap(g.triangulate, in_axes=(None, 0)))
-    ratios = []
-    for seed in range(100):
-        (P1, P2, _), rng = random_views(seed, 3)
-        X = random_points(rng, 6)
-        noisy = [project_np(P, X) + rng.normal(scale=0.3, size=(6, 2)) for P in (P1, P2)]
-        Xh = cv2.triangulatePoints(P1, P2, noisy[0].T.copy(), noisy[1].T.copy())
-        got = np.asarray(tri(np.stack([P1, P2]), np.stack(noisy, axis=1)))
-        rms = [
-            np.sqrt(
-                np.mean(
-                    [
-                        np.sum((project_np(P, Y) - x) ** 2, 1)
-                        for P, x in zip((P1, P2), noisy, strict=True)
-                    ]
-                )
-            )
-            for Y in (got, (Xh[:3] / Xh[3]).T)
-        ]
-        ratios.append(rms[0] / rms[1])
-    assert np.median(ratios) <= 1.01 and np.percentile(ratios, 90) <= 1.1
+def _noisy_problems(n_problems, n_views, seed0):
+    """`n_problems` fixed-seed problems of one point seen in `n_views` views with 0.1 to 3 px
+    of noise: stacked `Ps` `(n, V, 3, 4)` and `xs` `(n, V, 2)`."""
+    Ps, xs = [], []
+    for seed in range(seed0, seed0 + n_problems):
+        views, rng = random_views(seed, n_views)
+        X = random_points(rng, 1)
+        noise = rng.uniform(0.1, 3.0)
+        Ps.append(np.stack(views))
+        xs.append(np.concatenate([project_np(P, X) for P in views]))
+        xs[-1] += rng.normal(scale=noise, size=xs[-1].shape)
+    return np.stack(Ps), np.stack(xs)
+
+
+def _rms(Ps, X, xs):
+    errors = [project_np(P, X[None])[0] - x for P, x in zip(Ps, xs, strict=True)]
+    return np.sqrt(np.mean(np.sum(np.square(errors), axis=-1)))
+
+
+def _least_rms_point(Ps, xs, start):
+    """Independent reference: the minimiser of the reprojection error by SciPy's
+    Levenberg-Marquardt, in NumPy, from `start`."""
+    residuals = lambda X: np.concatenate(  # noqa: E731
+        [project_np(P, X[None])[0] - x for P, x in zip(Ps, xs, strict=True)]
+    )
+    fit = least_squares(residuals, start, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    return fit.x
+
+
+def test_noisy_triangulation_reprojects_at_least_as_well_as_opencv():
+    """On every one of 300 fixed noisy two-view problems: the RMS reprojection error is at
+    most OpenCV's linear DLT's (which is up to 0.7% above the least here) and the least,
+    found independently by SciPy from OpenCV's point, to 1e-9. The minimum is flat along the
+    rays (points up to 1e-5 mm apart reproject alike to 1e-9): the points agree to 1e-4 mm."""
+    Ps, xs = _noisy_problems(300, 2, seed0=0)
+    got = np.asarray(jax.jit(jax.vmap(g.triangulate))(Ps, xs))
+    for P, x, X in zip(Ps, xs, got, strict=True):
+        Xh = cv2.triangulatePoints(P[0], P[1], x[:1].T.copy(), x[1:].T.copy())[:, 0]
+        X_cv = Xh[:3] / Xh[3]
+        X_least = _least_rms_point(P, x, X_cv)
+        assert _rms(P, X, x) <= (1 + 1e-9) * _rms(P, X_cv, x)
+        assert _rms(P, X, x) <= (1 + 1e-9) * _rms(P, X_least, x)
+        assert np.linalg.norm(X - X_least) < 1e-4
+
+
+@pytest.mark.parametrize("n_views", [3, 5])
+def test_noisy_triangulation_of_many_views_is_the_least_reprojection_error(n_views):
+    """Three and five views, 100 fixed problems each: the least RMS reprojection error of
+    SciPy's refinement (started from a NumPy DLT) to 1e-9, whatever scale each P comes in."""
+    Ps, xs = _noisy_problems(100, n_views, seed0=1000 * n_views)
+    scales = np.random.default_rng(n_views).uniform(1e-3, 1e3, size=(len(Ps), n_views, 1, 1))
+    tri = jax.jit(jax.vmap(g.triangulate))
+    got = np.asarray(tri(Ps, xs))
+    np.testing.assert_allclose(np.asarray(tri(Ps * scales, xs)), got, atol=1e-8)
+    for P, x, X in zip(Ps, xs, got, strict=True):
+        rows = np.concatenate([x[:, :1] * P[:, 2] - P[:, 0], x[:, 1:] * P[:, 2] - P[:, 1]])
+        Xh = np.linalg.svd(rows)[2][-1]
+        X_least = _least_rms_point(P, x, Xh[:3] / Xh[3])
+        assert _rms(P, X, x) <= (1 + 1e-9) * _rms(P, X_least, x)
+        assert np.linalg.norm(X - X_least) < 1e-4
 
 
 @prop

@@ -315,15 +315,17 @@ def test_triangulate_matches_opencv_with_noise():
     Xt = np.asarray(
         jax.vmap(g.triangulate, in_axes=(None, 0))(np.stack([P1, P2]), np.stack([x1, x2], 1))
     )
-    # Both are linear least-squares triangulations with different row weightings: the same
-    # point to well within the noise-induced uncertainty, and reprojecting at least as well.
+    # OpenCV's linear DLT weights each point's rows by its depth; ours is the least
+    # reprojection error, near OpenCV's point (well within the noise) and, point by point,
+    # reprojecting at least as well.
     assert np.max(np.linalg.norm(Xt - X_cv, axis=1)) < 0.2
     assert np.max(np.linalg.norm(Xt - X, axis=1)) < 5.0
-    rms = [
-        np.sqrt(np.mean([np.sum((project_np(P, Y) - x) ** 2, 1) for P, x in ((P1, x1), (P2, x2))]))
-        for Y in (Xt, X_cv)
-    ]
-    assert rms[0] <= 1.05 * rms[1]
+
+    def rms(Y):  # per point, over both views
+        views = ((P1, x1), (P2, x2))
+        return np.sqrt(np.mean([np.sum((project_np(P, Y) - x) ** 2, 1) for P, x in views], 0))
+
+    assert np.all(rms(Xt) <= (1 + 1e-9) * rms(X_cv))
 
 
 def test_triangulate_gradient_is_finite_and_matches_fd():
