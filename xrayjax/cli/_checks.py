@@ -126,6 +126,31 @@ def output_folder(
     return path
 
 
+def _size(n_bytes: int | float) -> str:
+    for unit in ("bytes", "KB", "MB", "GB", "TB"):
+        if n_bytes < 1000 or unit == "TB":
+            return f"{n_bytes:.0f} {unit}" if unit == "bytes" else f"{n_bytes:.1f} {unit}"
+        n_bytes /= 1000
+    raise AssertionError  # unreachable
+
+
+def enough_space(folder: str | os.PathLike, needed: int, flag: str, what: str) -> None:
+    """A `UsageError` naming `flag` unless the file system of `folder` (or of its nearest
+    existing parent) has `needed` bytes free for `what`."""
+    import shutil
+
+    place = pathlib.Path(folder)
+    while not place.exists() and place != place.parent:
+        place = place.parent
+    free = shutil.disk_usage(place).free
+    if needed > free:
+        raise UsageError(
+            flag,
+            f"{what} needs up to {_size(needed)} but {str(place)!r} has {_size(free)} free; "
+            "give fewer or free some space",
+        )
+
+
 def image_argument(text: str | os.PathLike, flag: str, *, keep_16bit: bool = False):
     """The image file `text` decoded by `xrayjax.data.read_image` (completely, or an error
     naming `flag`)."""

@@ -3,7 +3,7 @@
 import argparse
 
 from ._args import SEED, finite_float, float_at_least, int_at_least
-from ._checks import UsageError, output_folder
+from ._checks import UsageError, enough_space, output_folder
 
 NAME = "simulate"
 HELP = (
@@ -118,7 +118,26 @@ def check_arguments(args: argparse.Namespace):
         check_series_target(folder, args.overwrite)
     except ValueError as error:
         raise UsageError("--out", str(error)) from None
+    rows, cols = rig.image_shape
+    enough_space(
+        folder,
+        args.views * series_bytes_per_view(rows, cols) + SERIES_BYTES,
+        "--views",
+        f"{args.views} views of {cols} x {rows} px",
+    )
     return folder, rig
+
+
+SERIES_BYTES = 1 << 20
+"""Room for the files of a series besides its images (ground truth, projections, record)."""
+
+
+def series_bytes_per_view(rows: int, cols: int) -> int:
+    """The most bytes one view takes: an 8-bit PNG that does not compress (one filter byte
+    per row, zlib's 5 bytes per 64 KiB block, headers), its projection matrix, its angle and
+    its ground-truth line."""
+    raw = rows * (cols + 1)
+    return raw + 5 * (raw // 65535 + 1) + 1024 + 12 * 8 + 8 + 128
 
 
 def run(args: argparse.Namespace) -> int:
