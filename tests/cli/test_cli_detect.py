@@ -15,7 +15,7 @@ import pytest
 
 from xrayjax.cli import main
 from xrayjax.data import write_ground_truth
-from xrayjax.detection import TrainConfig, load, save, train_aism
+from xrayjax.detection import DetectConfig, TrainConfig, detect, load, save, train_aism
 from xrayjax.evaluation import iou
 
 
@@ -212,3 +212,64 @@ def test_contrast_threshold_and_keypoint_box(tmp_path, capsys):
     _rejects(capsys, detect, "--keypoint-box", bad, "expected a number in [0, 1]")
     bad = ("0", "-0.02", "low")
     _rejects(capsys, train, "--contrast-threshold", bad, "expected a number in (0, 1]")
+
+
+def _small_object_scene(crop, factor, shape):
+    """`crop` resized by `factor` on a flat background of `shape`, and its true box (from
+    its dark pixels, independent of the detector)."""
+    small = cv2.resize(crop, None, fx=factor, fy=factor, interpolation=cv2.INTER_AREA)
+    scene = np.full(shape, 225, np.uint8)
+    scene[50 : 50 + small.shape[0], 60 : 60 + small.shape[1]] = small
+    ys, xs = np.nonzero(scene < 150)
+    return scene, np.array([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1], float)
+
+
+def test_model_at_a_chosen_size_without_a_working_scale_asks_for_upscale(tmp_path, capsys):
+    """A model trained at `--object-size 160` that carries no detection settings finds
+    nothing at DetectConfig's working scale on an image of its object at 70 px; `detect`
+    refuses to guess (exit 2, one line naming --upscale) and finds it with the flag."""
+    crop = _elongated_crop(4)
+    model = train_aism([crop], TrainConfig(rotations=(0.0,), codebook_size=120, object_size=160.0))
+    assert model.operating_point is None
+    path = tmp_path / "model.npz"
+    save(path, model)
+    scene, truth = _small_object_scene(crop, 0.25, (300, 400))  # 280 px long -> 70 px
+    assert len(detect(model, scene, DetectConfig(threshold=0.5)).boxes) == 0  # the failure
+    image = str(tmp_path / "scene.png")
+    cv2.imwrite(image, scene)
+    detect_cli = ["detect", image, "--model", str(path), "--threshold", "0.5"]
+    assert main(detect_cli) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("xrayjax detect: error: --upscale: ")
+    assert "trained at object size 160 px (train --object-size) and carries no working" in err[0]
+    assert main([*detect_cli, "--upscale", "2"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["boxes"]) >= 1 and float(iou(np.array(out["boxes"][0]), truth)) > 0.5
+    # --max-side alone also states the working scale: no refusal.
+    assert main([*detect_cli, "--max-side", "800"]) == 0
+    capsys.readouterr()
+
+
+def test_model_in_its_crops_own_pixels_detects_on_the_image_own_pixels(tmp_path, capsys):
+    """A model trained at the crops' own pixels (`object_size` none) without detection
+    settings is used on the image's own pixels, not shrunk to DetectConfig's 800 px: the
+    result of `detect` with `max_side=None`, with a note saying so."""
+    crop = _elongated_crop(5)
+    model = train_aism([crop], TrainConfig(rotations=(0.0,), codebook_size=120, object_size=None))
+    path = tmp_path / "model.npz"
+    save(path, model)
+    scene, truth = _small_object_scene(crop, 1.0, (1000, 2000))  # shrunk 2.5x at 800 px
+    image = str(tmp_path / "scene.png")
+    cv2.imwrite(image, scene)
+    assert main(["detect", image, "--model", str(path), "--threshold", "0.5"]) == 0
+    captured = capsys.readouterr()
+    expected = detect(model, scene, DetectConfig(threshold=0.5, max_side=None))
+    out = json.loads(captured.out)
+    assert out["boxes"] == [[round(float(v), 1) for v in b] for b in expected.boxes]
+    assert float(iou(np.array(out["boxes"][0]), truth)) > 0.5
+    shrunk = detect(model, scene, DetectConfig(threshold=0.5))  # the old default's answer
+    assert [list(b) for b in np.round(shrunk.boxes, 1)] != out["boxes"]
+    assert "trained in its crops' own pixels (object size none)" in captured.err
+    assert "detecting on the image's own pixels" in captured.err

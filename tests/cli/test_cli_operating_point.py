@@ -233,18 +233,23 @@ def test_models_without_an_operating_point(files, capsys):
     model = load(out)
     assert model.operating_point is None
     d = detect(model, scene, DetectConfig())
-    got, err = _detect(capsys, tmp / "scene.png", "--model", out)
+    # Trained at --object-size 150, it carries no working scale: --upscale must say it.
+    assert main(["detect", str(tmp / "scene.png"), "--model", str(out)]) == 2
+    assert "--upscale: " in capsys.readouterr().err
+    got, err = _detect(capsys, tmp / "scene.png", "--model", out, "--upscale", "1")
     assert got == _rounded(d.boxes, d.scores)
     assert "carries no operating point (it was trained without --recipe or --negatives)" in err
     assert "xrayjax train --recipe" in err
     # A model file of format version 2 (before models carried one): said so.
     save(tmp / "plain.npz", model)
     _rewrite(tmp / "plain.npz", tmp / "v2.npz", version=2)
-    got, err = _detect(capsys, tmp / "scene.png", "--model", tmp / "v2.npz")
+    got, err = _detect(capsys, tmp / "scene.png", "--model", tmp / "v2.npz", "--upscale", "1")
     assert got == _rounded(d.boxes, d.scores)
     assert "it is a model of format version 2, before models carried one" in err
     # With flags there is nothing to note.
-    got, err = _detect(capsys, tmp / "scene.png", "--model", tmp / "v2.npz", "--threshold", "0")
+    got, err = _detect(
+        capsys, tmp / "scene.png", "--model", tmp / "v2.npz", "--threshold", "0", "--upscale", "1"
+    )
     assert err == ""
     d = detect(model, scene, DetectConfig(threshold=0.0))
     assert got == _rounded(d.boxes, d.scores)

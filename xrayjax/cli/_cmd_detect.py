@@ -13,7 +13,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = (
         f"{HELP}. A model trained with a recipe or with --negatives carries its operating "
         "point (its looks, how they are joined, each look's calibrated threshold): with no "
-        "detection flags it is used as it is; a flag overrides that setting in every look."
+        "detection flags it is used as it is; a flag overrides that setting in every look. "
+        "A model without one that was trained at a chosen --object-size needs --upscale "
+        "(or --max-side) to state its working scale; one trained in its crops' own pixels "
+        "is used on the image's own pixels."
     )
     parser.add_argument(
         "image", metavar="IMAGE", help="X-ray image (PNG, JPEG, TIFF; gray, RGB or 16-bit)"
@@ -44,6 +47,38 @@ def _without_point(path, header) -> str:
         "--recipe NAME ... --negatives ...` to store the recipe's looks and calibrated "
         "thresholds, or give the settings as flags (--threshold, --min-support, ...)."
     )
+
+
+def _working_scale(path, model, given: dict) -> tuple[dict, str | None]:
+    """The flags `given` with the working scale a model without an operating point implies,
+    and a note saying so (or None); a `UsageError` where it implies none and no flag gives it.
+
+    Such a model holds no `upscale` / `max_side`, but its `TrainConfig.object_size` says at
+    what size it finds objects: trained in its crops' own pixels (`object_size` None), it
+    finds them at the image's own pixels (no shrinking, no enlargement); trained at another
+    size than the default's, only the user knows how large the objects are in the image.
+    """
+    from xrayjax.detection import DetectConfig, TrainConfig
+
+    if model.operating_point is not None or {"upscale", "max_side"} & set(given):
+        return given, None
+    size = model.config.object_size
+    if size is None:
+        note = (
+            f"note: {path} was trained in its crops' own pixels (object size none) and carries "
+            "no working scale: detecting on the image's own pixels (not shrunk, upscale 1); "
+            "give --max-side or --upscale to use another"
+        )
+        return {**given, "max_side": None, "upscale": 1.0}, note
+    if size != TrainConfig.object_size:
+        raise UsageError(
+            "--upscale",
+            f"{path} was trained at object size {size:g} px (train --object-size) and carries "
+            f"no working scale: give --upscale F, F = {size:g} px / the objects' size in the "
+            f"working image (the image shrunk to --max-side, default "
+            f"{DetectConfig.max_side}); --upscale 1 for objects of about {size:g} px there",
+        )
+    return given, None
 
 
 def _model_argument(text):
@@ -122,12 +157,14 @@ def run(args: argparse.Namespace) -> int:
     from xrayjax.detection import detect, detect_looks, model_header
 
     image, model_path, model, out = check_arguments(args)
-    given = detect_overrides(args)
+    flags = detect_overrides(args)
+    given, scale_note = _working_scale(args.model, model, flags)
     point, config = _looks(model, given)
-    for note in scale_notes(model, image.shape, point, config):
+    notes = scale_notes(model, image.shape, point, config)
+    for note in ([scale_note] if scale_note else []) + notes:
         print(note, file=sys.stderr)
     if point is None:
-        if not given:
+        if not set(flags) - {"upscale", "max_side"}:
             print(_without_point(args.model, model_header(model_path)), file=sys.stderr)
         # Options left out keep DetectConfig's defaults.
         dets = detect(model, image, config)
