@@ -11,7 +11,7 @@ import pytest
 
 import xrayjax.sim
 from xrayjax.cli import main
-from xrayjax.cli._cmd_simulate import SERIES_BYTES, series_bytes_per_view
+from xrayjax.data import series_size_bytes
 from xrayjax.sim import Rig
 
 Usage = collections.namedtuple("Usage", "total used free")
@@ -81,16 +81,16 @@ def test_estimate_bounds_a_written_series_of_incompressible_views(tmp_path, caps
     pngs = [f.stat().st_size for f in files if f.suffix == ".png"]
     assert len(pngs) == views
     rows, cols = Rig(binning=binning).image_shape
-    per_view = series_bytes_per_view(rows, cols)
+    per_view = series_size_bytes(rows, cols, 1) - series_size_bytes(rows, cols, 0)
     assert max(pngs) <= per_view <= 1.01 * min(pngs) + 1024
-    assert sum(f.stat().st_size for f in files) <= views * per_view + SERIES_BYTES
+    assert sum(f.stat().st_size for f in files) <= series_size_bytes(rows, cols, views)
 
 
 @pytest.mark.parametrize("margin, status", [(0, 0), (-1, 2)])
 def test_series_that_just_fits_runs(tmp_path, capsys, monkeypatch, margin, status):
     _noise_views(monkeypatch)
     rows, cols = Rig(binning=16).image_shape
-    _free(monkeypatch, 2 * series_bytes_per_view(rows, cols) + SERIES_BYTES + margin)
+    _free(monkeypatch, series_size_bytes(rows, cols, 2) + margin)
     args = ["simulate", "--views", "2", "--binning", "16", "--out", str(tmp_path)]
     assert main(args) == status
     err = capsys.readouterr().err

@@ -118,26 +118,16 @@ def check_arguments(args: argparse.Namespace):
         check_series_target(folder, args.overwrite)
     except ValueError as error:
         raise UsageError("--out", str(error)) from None
+    from xrayjax.data import series_size_bytes
+
     rows, cols = rig.image_shape
     enough_space(
         folder,
-        args.views * series_bytes_per_view(rows, cols) + SERIES_BYTES,
+        series_size_bytes(rows, cols, args.views),
         "--views",
         f"{args.views} views of {cols} x {rows} px",
     )
     return folder, rig
-
-
-SERIES_BYTES = 1 << 20
-"""Room for the files of a series besides its images (ground truth, projections, record)."""
-
-
-def series_bytes_per_view(rows: int, cols: int) -> int:
-    """The most bytes one view takes: an 8-bit PNG that does not compress (one filter byte
-    per row, zlib's 5 bytes per 64 KiB block, headers), its projection matrix, its angle and
-    its ground-truth line."""
-    raw = rows * (cols + 1)
-    return raw + 5 * (raw // 65535 + 1) + 1024 + 12 * 8 + 8 + 128
 
 
 def run(args: argparse.Namespace) -> int:

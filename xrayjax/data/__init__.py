@@ -30,5 +30,6 @@ from ._series_writer import (
     SERIES_RECORD as SERIES_RECORD,
     SeriesWriter as SeriesWriter,
     check_series_target as check_series_target,
+    series_size_bytes as series_size_bytes,
     written_by_xrayjax as written_by_xrayjax,
 )

@@ -169,3 +169,16 @@ class SeriesWriter:
         write_text(self.folder / SERIES_RECORD, json.dumps(facts, indent=1) + "\n")
         (self.folder / SERIES_INCOMPLETE).unlink()
         self.finished = True
+
+
+def series_size_bytes(rows: int, cols: int, n_views: int) -> int:
+    """The most bytes a series of `n_views` 8-bit images of `rows x cols` pixels takes on
+    disk: each image a PNG that does not compress (one filter byte per row, zlib's 5 bytes
+    per 64 KiB block, headers), its projection matrix, angle and ground-truth line, and 1 MiB
+    for the series' other files (ground truth, projections, record)."""
+    for name, value in (("rows", rows), ("cols", cols), ("n_views", n_views)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ValueError(f"{name}: expected an integer >= 0, got {value!r}")
+    raw = rows * (cols + 1)
+    per_view = raw + 5 * (raw // 65535 + 1) + 1024 + 12 * 8 + 8 + 128
+    return n_views * per_view + (1 << 20)
