@@ -32,8 +32,9 @@ with held-out members, at their view of highest visibility, and `aism_gdxray.py`
 development composites (seed 2); `--split dev` scores them only, at several calibration rates
 (`DEV_RATES`), and `--members N` overrides the recipes' number of members there.
 
-Pr / Re / F1 at a_o > 0.3 / 0.4 / 0.5 (`xrayjax.evaluation.evaluate`) and false alarms per
-image. Writes `paper_repro/results/aism_family{_dev}{_small}.md` and `.json` (numbers only; no
+Pr / Re / F1 at a_o > 0.3 / 0.4 / 0.5 (eq. 8: `xrayjax.evaluation.match_detections` per image,
+`precision_recall_f1` of the sums, as `evaluate` does), false alarms per image and the most in
+one image. Writes `paper_repro/results/aism_family{_dev}{_small}.md` and `.json` (numbers only; no
 GDXray image is written).
 
 Run: `python paper_repro/aism_family.py [--small] [--split test|dev] [--members N]
@@ -597,7 +598,7 @@ def main(argv=None) -> int:
             f"{m.name}: trained in {report['train_s'][m.name]:.0f} s, detected in "
             f"{report['detect_s'][m.name]:.0f} s"
         )
-    protocol_json = out / "aism_gdxray.json"
+    protocol_json = RESULTS / "aism_gdxray.json"
     if args.split == "test" and not args.small and protocol_json.is_file():
         theirs = json.loads(protocol_json.read_text())
         report["gdxray_protocol"] = {
@@ -606,6 +607,7 @@ def main(argv=None) -> int:
             "aim_tables": theirs.get("aim_tables"),
             "tables": theirs.get("tables"),
         }
+    report["sets"] = [s.name for s in sets]
     report["runtime_s"] = time.time() - t_start
     suffix = (
         ("_dev" if args.split == "dev" else "")
@@ -614,7 +616,7 @@ def main(argv=None) -> int:
     )
     out.mkdir(parents=True, exist_ok=True)
     (out / f"aism_family{suffix}.json").write_text(json.dumps(report, indent=1, default=float))
-    lines = report_lines(report, models, sets, args)
+    lines = report_lines(report, args)
     (out / f"aism_family{suffix}.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     log(f"done in {report['runtime_s']:.0f} s")
@@ -643,9 +645,51 @@ def markdown_table(rows: dict) -> list[str]:
     return lines
 
 
-def report_lines(report, models, sets, args) -> list[str]:
-    """The Markdown report."""
-    base = models[0].renders
+def _tuples(value):
+    """Lists of a JSON record as the tuples of `TwinRenders`."""
+    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
+
+
+def summary_lines(report) -> list[str]:
+    """The aim, in short: per model and calibration (at each recipe's rate), the pistols' and
+    the test composites' recall at a_o > 0.3 / 0.4 / 0.5 and false alarms per image."""
+    wanted = ("pistols (bag scenes)", f"revolver composites (seed {TEST_SEED})")
+    rows = []
+    for name, rec in report["models"].items():
+        for calib, label in (("twin_calibration", "twin bags"), ("scene_calibration", "scenes")):
+            if len(rec[calib]) != 1:
+                return []  # a development run: several rates, no test sets
+            tables = next(iter(rec[calib].values()))["aim"]
+            cells = [name, f"{label}, {next(iter(rec[calib]))}"]
+            for set_name in wanted:
+                r = tables.get(set_name)
+                if r is None:
+                    return []
+                cells += [
+                    "/".join(f"{100 * x:.0f}" for x in r["recall"]),
+                    fp_text(r),
+                    str(r["most_false_alarms_in_one_image"]),
+                ]
+            rows.append("| " + " | ".join(cells) + " |")
+    head = ["model", "calibrated on, FA per image", "pistols Re (%)", "pistols FA / image"]
+    head += ["pistols most FA", "revolvers Re (%)", "revolvers FA / image", "revolvers most FA"]
+    return [
+        "## In short: the looks joined, on the test sets",
+        "",
+        "Recall in % and false alarms per image at a_o > 0.3 / 0.4 / 0.5 (the aim: the "
+        "pistols at Re >= 75% with at most one false alarm per image).",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+        *rows,
+        "",
+    ]
+
+
+def report_lines(report, args) -> list[str]:
+    """The Markdown report (from the report's record alone)."""
+    base = TwinRenders(**{k: _tuples(v) for k, v in report["renders"].items()})
+    sets = report["sets"]
     lines = [
         "# Handgun detectors trained on the twin's handgun family, on real pistols "
         "(Pr / Re / F1 in %)",
@@ -677,6 +721,7 @@ def report_lines(report, models, sets, args) -> list[str]:
         f"pistols and {sum(report['development_bag_variants'])} revolvers.",
         "",
     ]
+    lines += summary_lines(report)
     for calib, what in (
         ("twin_calibration", "each look's threshold from the threat-free twin calibration views"),
         (
@@ -685,22 +730,29 @@ def report_lines(report, models, sets, args) -> list[str]:
             "as `aism_gdxray.py` calibrates",
         ),
     ):
-        rates = list(next(iter(report["models"].values()))[calib])
-        for rate in rates:
+        own_rate = all(len(rec[calib]) == 1 for rec in report["models"].values())
+        if own_rate:  # each model at its recipe's rate
+            groups = [{name: next(iter(rec[calib])) for name, rec in report["models"].items()}]
+        else:  # the development rates, one section each
+            groups = [dict.fromkeys(report["models"], f"{r:g}") for r in DEV_RATES]
+        for group in groups:
+            rate = "each recipe's rate" if own_rate else f"{next(iter(group.values()))}"
             lines += [
                 f"## Calibrated on {'twin bags' if calib == 'twin_calibration' else 'the scenes'}"
-                f", {rate} false alarms per image",
+                f", {rate}{'' if own_rate else ' false alarms per image'}",
                 "",
-                f"{what.capitalize()} at {rate} false alarms per image.",
+                f"{what.capitalize()} at {rate}"
+                f"{' (in brackets)' if own_rate else ''} false alarms per image.",
                 "",
             ]
             for kind in ("aim", "single_look"):
                 rows = {}
                 for s in sets:
                     for name, rec in report["models"].items():
-                        r = rec[calib][rate].get(kind, {}).get(s.name)
+                        r = rec[calib].get(group[name], {}).get(kind, {}).get(s)
                         if r is not None:
-                            rows[f"{s.name}: {name}"] = r
+                            label = f" ({group[name]})" if own_rate else ""
+                            rows[f"{s}: {name}{label}"] = r
                 if rows:
                     lines += [
                         f"{'The looks joined' if kind == 'aim' else 'The first look alone'}:",

@@ -134,7 +134,10 @@ def test_tiny_run_writes_tables_that_obey_their_identities(
     out = tmp_path / "results"
     argv = ["--small", "--gdxray", str(gdxray_root), "--out", str(out)]
     assert aism_family.main(argv) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["aism_family_small.json", "aism_family_small.md"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "aism_family_small.json",
+        "aism_family_small.md",
+    ]
     report = json.loads((out / "aism_family_small.json").read_text())
     assert "xrayjax" in report["package_versions"] and report["machine"]["platform"]
     assert report["recipes"] == {
@@ -151,13 +154,22 @@ def test_tiny_run_writes_tables_that_obey_their_identities(
     text = (out / "aism_family_small.md").read_text()
     sizes = {"pistols (bag scenes)": 5, "revolver composites (seed 1)": 2}
     sizes["revolver composites (seed 2)"] = 2
+    rates = {
+        "twin-family-handgun": detector_recipe("twin-family-handgun").false_alarms_per_image,
+        "twin-family-gdxray-handgun": detector_recipe(
+            "twin-family-gdxray-handgun"
+        ).false_alarms_per_image,
+        "gdxray-crops": detector_recipe("gdxray-handgun").false_alarms_per_image,
+    }
     for name, rec in report["models"].items():
         for calibration in ("twin_calibration", "scene_calibration"):
-            tables = rec[calibration]["1"]
+            # each model at its own recipe's calibration rate
+            assert list(rec[calibration]) == [f"{rates[name]:g}"]
+            tables = rec[calibration][f"{rates[name]:g}"]
             for kind in ("aim", "single_look"):
                 assert set(tables[kind]) == set(sizes)
                 for set_name, r in tables[kind].items():
-                    assert f"| {set_name}: {name} |" in text
+                    assert f"| {set_name}: {name} ({rates[name]:g}) |" in text
                     n = sizes[set_name]
                     assert r["n_objects"] == r["n_images"] == n
                     for k in range(3):
