@@ -5,6 +5,8 @@
 #     text_representation:
 #       extension: .py
 #       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -132,9 +134,11 @@ print(
 # Render a small scene (two steel balls and an aluminium block) at the unknown angle, with
 # quantum noise, and fit the angle of a noiseless render of the same scene to it: the loss is the mean squared
 # difference of gray levels, its gradient taken through the Beer-Lambert line integrals, the
-# detector blur and the display curve (`edge_mm` smooths the silhouettes over about a
-# millimetre, which makes the loss smooth in the angle). A coarse rig (binned pixels) keeps
-# it fast; the step is a secant step on the gradient (no second derivative of the renderer).
+# detector blur and the display curve (`edge_mm` smooths the silhouettes over 3 mm inside
+# them, one to three binned pixels at the object, which makes the loss smooth in the angle).
+# A coarse rig (binned pixels) keeps it fast. The fit starts half a grid step from the best
+# angle of a coarse profile of the loss; each step is a secant step on the gradient (no
+# second derivative of the renderer).
 
 # %%
 small_rig = sim.Rig(binning=16 if SMALL else 8)
@@ -145,19 +149,20 @@ scene = sim.make_scene(
         sim.box((0.0, 20.0, 0.0), (30.0, 8.0, 18.0), "aluminium", (0.3, 0.2, 0.1)),
     ]
 )
-image = sim.render(scene, small_rig, gamma_true, jax.random.key(2), edge_mm=1.0)
+image = sim.render(scene, small_rig, gamma_true, jax.random.key(2), edge_mm=3.0)
 
 
 @jax.jit
 def image_loss(gamma, image):
-    model = sim.render(scene, small_rig, gamma, edge_mm=1.0)
+    model = sim.render(scene, small_rig, gamma, edge_mm=3.0)
     return jnp.mean((model - image) ** 2)
 
 
 image_grad = jax.jit(jax.value_and_grad(image_loss))
 angles = np.deg2rad(np.linspace(13.0, 33.0, 11 if SMALL else 41))
 profile = np.array([float(image_grad(a, image)[0]) for a in angles])
-previous, gamma_image = gamma_true + np.deg2rad(3.0), gamma_true + np.deg2rad(2.9)
+best, step = angles[int(np.argmin(profile))], angles[1] - angles[0]
+previous, gamma_image = best + 0.6 * step, best + 0.5 * step
 g_previous = image_grad(previous, image)[1]
 for _ in range(8 if SMALL else 15):
     _, g = image_grad(gamma_image, image)
