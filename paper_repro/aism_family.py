@@ -56,7 +56,6 @@ from tqdm import tqdm
 
 import xrayjax
 from xrayjax import sim
-from xrayjax.data import GDXray
 from xrayjax.detection import (
     DetectConfig,
     crop_around,
@@ -454,11 +453,8 @@ def main(argv=None) -> int:
         parser.error(f"--members: expected an integer >= 1, got {args.members}")
     if args.members is not None and args.split == "test":
         parser.error("--members: only with --split dev (the test run takes the recipes')")
-    try:
-        data = GDXray(args.gdxray)
-        data.series_path("B0049")
-    except (FileNotFoundError, ValueError) as err:
-        print(f"GDXray not available ({err}); this script needs GDXray.", file=sys.stderr)
+    data = gdx.open_gdxray(args.gdxray)
+    if data is None:
         return 1
     t_start = time.time()
     out = pathlib.Path(args.out)

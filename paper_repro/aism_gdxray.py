@@ -549,6 +549,18 @@ def look_name(settings: Settings, look: str) -> str:
     return f"{voting_of(settings.configs[look])} ({look} look)"
 
 
+def open_gdxray(root):
+    """The GDXray root `root` (None: `$XRAYJAX_GDXRAY`) with its B0049 series, or None after
+    saying on stderr why it is not available."""
+    try:
+        data = GDXray(root)
+        data.series_path("B0049")
+    except (FileNotFoundError, ValueError) as err:
+        print(f"GDXray not available ({err}); this script needs GDXray.", file=sys.stderr)
+        return None
+    return data
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument(
@@ -572,11 +584,8 @@ def main(argv=None) -> int:
         settings = protocol_settings(args.recipe)
     except (FileNotFoundError, ValueError) as err:
         parser.error(f"--recipe: {err}")
-    try:
-        data = GDXray(args.gdxray)
-        data.series_path("B0049")
-    except (FileNotFoundError, ValueError) as err:
-        print(f"GDXray not available ({err}); this script needs GDXray.", file=sys.stderr)
+    data = open_gdxray(args.gdxray)
+    if data is None:
         return 1
     t_start = time.time()
     rng = np.random.default_rng(args.seed)
