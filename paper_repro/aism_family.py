@@ -619,24 +619,39 @@ def main(argv=None) -> int:
     return 0
 
 
-def markdown_table(rows: dict) -> list[str]:
+def _counts(key):
+    return lambda r: "/".join(str(int(x)) for x in r[key])
+
+
+# The columns after Pr / Re / F1: this script's (false alarms per image), and those of
+# aism_gdxray.json's tables (false positives).
+FA_COLUMNS = (
+    ("TP", _counts("true_positives")),
+    ("FA / image", fp_text),
+    ("most FA in an image", lambda r: str(r["most_false_alarms_in_one_image"])),
+    ("N_p", lambda r: str(int(r["n_objects"]))),
+)
+FP_COLUMNS = (
+    ("TP", _counts("true_positives")),
+    ("FP", _counts("false_positives")),
+    ("N_p", lambda r: str(int(r["n_objects"]))),
+)
+
+
+def markdown_table(rows: dict, tail=FA_COLUMNS) -> list[str]:
     """Rows `{name: record}` as a Markdown table of Pr / Re / F1 (%) at a_o > 0.3 / 0.4 / 0.5,
-    false alarms per image and the most in one image."""
+    then the `tail` columns (header, cell of a record): by default the true positives, false
+    alarms per image, the most in one image and N_p."""
     head = ["method"]
     for t in THETAS:
         head += [f"Pr (a_o>{t:g})", f"Re (a_o>{t:g})", f"F1 (a_o>{t:g})"]
-    head += ["TP", "FA / image", "most FA in an image", "N_p"]
+    head += [h for h, _ in tail]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, r in rows.items():
         cells = [name]
         for k in range(len(THETAS)):
             cells += [f"{100 * r[x][k]:.1f}" for x in ("precision", "recall", "f1")]
-        cells += [
-            "/".join(str(int(x)) for x in r["true_positives"]),
-            fp_text(r),
-            str(r["most_false_alarms_in_one_image"]),
-            str(int(r["n_objects"])),
-        ]
+        cells += [cell(r) for _, cell in tail]
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 
@@ -767,22 +782,7 @@ def report_lines(report, args) -> list[str]:
             "",
         ]
         rows = {k: v for k, v in (g.get("aim_tables") or {}).items() if "razor" not in k}
-        head = (
-            ["method"]
-            + [f"{x} (a_o>{t:g})" for t in THETAS for x in ("Pr", "Re", "F1")]
-            + ["TP", "FP", "N_p"]
-        )
-        lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-        for name, r in rows.items():
-            cells = [name]
-            for k in range(len(THETAS)):
-                cells += [f"{100 * r[x][k]:.1f}" for x in ("precision", "recall", "f1")]
-            cells += [
-                "/".join(str(int(x)) for x in r["true_positives"]),
-                "/".join(str(int(x)) for x in r["false_positives"]),
-                str(int(r["n_objects"])),
-            ]
-            lines.append("| " + " | ".join(cells) + " |")
+        lines += markdown_table(rows, FP_COLUMNS)
         lines.append("")
     return lines
 
