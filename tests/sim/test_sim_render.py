@@ -479,3 +479,46 @@ def test_bad_inputs_raise_clear_errors():
         sim.line_integrals(far, RIG, 0.0)
     with pytest.raises(ValueError, match="energy_kev"):
         sim.material_mu("steel", 500.0)
+
+
+def _plate(material, half_mm, thickness, y):
+    return sim.slab(
+        (0.0, y, 0.0),
+        (half_mm, half_mm),
+        thickness,
+        np.ones((4, 4)),
+        material,
+        (-np.pi / 2, 0.0, 0.0),
+    )
+
+
+def test_threat_contrast_is_beer_lambert_over_the_clutter_in_front():
+    # Identity tone, no black level: gray = white * (I/I0)**gain, so a threat of attenuation
+    # A behind clutter of attenuation B changes the gray by white * e^{-gain B} (1 - e^{-gain A})
+    # (near the axis, rays cross both plates almost square: secants within 0.1%).
+    rig = sim.Rig(binning=8, energy_kev=ENERGY, tone=sim.TONE_KNOTS, black=0.0, gain=1.3)
+    threat = _plate("steel", 4.0, 0.5, 0.0)
+    mu_s = sim.material_mu("steel", ENERGY)
+    mu_a = sim.material_mu("aluminium", ENERGY)
+    white, gain = float(rig.white), float(rig.gain)
+    alone = sim.make_scene([], threat=threat, threat_name="razor_blade")
+    expected = white * (1.0 - np.exp(-gain * mu_s * 0.5))
+    got = float(sim.threat_contrast(alone, rig, 0.0, blur=False))
+    assert got == pytest.approx(expected, rel=2e-3)
+    for t_al in (5.0, 20.0):
+        scene = sim.make_scene(
+            [_plate("aluminium", 30.0, t_al, -40.0)], threat=threat, threat_name="razor_blade"
+        )
+        expected_c = expected * np.exp(-gain * mu_a * t_al)
+        got_c = float(sim.threat_contrast(scene, rig, 0.0, blur=False))
+        assert got_c == pytest.approx(expected_c, rel=5e-3)
+        assert got_c < got
+    # the detector blur and scatter spread the change over the plate's surroundings
+    blurred = float(sim.threat_contrast(alone, rig, 0.0))
+    assert 0.5 * expected < blurred < got
+
+
+def test_threat_contrast_refuses_a_scene_without_threat():
+    scene = sim.make_scene([_plate("aluminium", 30.0, 5.0, 0.0)])
+    with pytest.raises(ValueError, match="no threat"):
+        sim.threat_contrast(scene, sim.Rig(binning=8), 0.0)

@@ -65,4 +65,9 @@ from ._threats import (
     gdxray_threat as gdxray_threat,
     procedural_threat as procedural_threat,
 )
-from ._views import sequence as sequence, threat_box as threat_box, visibility as visibility
+from ._views import (
+    sequence as sequence,
+    threat_box as threat_box,
+    threat_contrast as threat_contrast,
+    visibility as visibility,
+)

@@ -7,7 +7,14 @@ from jaxtyping import Array, ArrayLike, Float, PRNGKeyArray
 
 from ._camera import project, rotation_matrix
 from ._objects import Scene, Slabs
-from ._render import _check_angle, _groups, _render_view, _window_sizes, line_integrals
+from ._render import (
+    _check_angle,
+    _groups,
+    _render_view,
+    _window_sizes,
+    display,
+    line_integrals,
+)
 from ._rig import Rig
 
 # Line integral above which a pixel belongs to the threat's footprint (about 5% darker).
@@ -111,6 +118,36 @@ def visibility(
     area = jnp.sum(here > FOOTPRINT_THRESHOLD)
     ref_area = jnp.sum(ref > FOOTPRINT_THRESHOLD)
     return (area / jnp.maximum(ref_area, 1)).astype(rig.source_object_mm.dtype)
+
+
+def threat_contrast(
+    scene: Scene,
+    rig: Rig,
+    gamma: Float[ArrayLike, ""],
+    tilt: Float[ArrayLike, ""] = 0.0,
+    *,
+    blur: bool = True,
+) -> Float[Array, ""]:
+    """How much the threat changes the image: the median, over the threat's footprint (its
+    own line integral above `FOOTPRINT_THRESHOLD`), of the gray-level difference between
+    the noise-free view without the threat and with it (`display` of the scene's line
+    integrals `L` and of `L` less the threat's own, Beer-Lambert).
+
+    A threat lying over dense clutter changes the gray levels little even face-on (the
+    clutter transmits little to darken further), which `visibility` (projected area
+    alone) does not see.
+
+    **Returns:** scalar, in gray levels (>= 0; 0 for an empty footprint).
+    """
+    _require_threat(scene)
+    gamma = _check_angle(gamma, "gamma")
+    tilt = _check_angle(tilt, "tilt")
+    total = line_integrals(scene, rig, gamma, tilt)
+    own = line_integrals(scene, rig, gamma, tilt, only_threat=True)
+    change = display(total - own, rig, blur=blur) - display(total, rig, blur=blur)
+    inside = own > FOOTPRINT_THRESHOLD
+    median = jnp.nanmedian(jnp.where(inside, change, jnp.nan))
+    return jnp.where(jnp.any(inside), median, 0.0).astype(total.dtype)
 
 
 def sequence(
