@@ -26,6 +26,7 @@ import time
 
 import jax
 import numpy as np
+from tqdm import tqdm
 
 import xrayjax
 from xrayjax import active, geometry as xg, pipelines, sim
@@ -35,6 +36,7 @@ from xrayjax.evaluation import confusion_matrix, iou_matrix
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "paper_repro" / "results"
 RECIPE = ROOT / "recipes" / "twin-paper-protocol.toml"
+FAMILY_RECIPE = ROOT / "recipes" / "twin-paper-protocol-family.toml"
 THREATS = ("handgun", "razor_blade")
 # Bag seeds of the two splits, disjoint from every other script's bags (paper_repro/*.py use
 # seeds below 10000).
@@ -93,12 +95,19 @@ def bags_of(split: str, kind: str, n_bags: int, n_free: int):
     ]
 
 
+def detector_recipe_of(kind, args):
+    """The detector's recipe name: `twin-<kind>` (None: the default), with --family
+    `twin-<kind>-family`."""
+    return f"twin-{kind}-family" if getattr(args, "family", False) else None
+
+
 def cache_key(kind, seed, threat, args) -> str:
     """What a cached sequence depends on: the bag, the sequence, the run's size (quick
     detector and reference grid), the detector's recipe file (`twin_model_key`) and the
     package versions."""
     size = [args.small, SMALL_REFERENCES] if args.small else [args.small]
-    model = pipelines.twin_model_key(kind, quick=args.small)
+    size += ["family"] if getattr(args, "family", False) else []
+    model = pipelines.twin_model_key(kind, quick=args.small, recipe=detector_recipe_of(kind, args))
     text = json.dumps(
         [kind, seed, threat, args.views, args.step, *size, model, xrayjax.package_versions()],
         sort_keys=True,
@@ -123,20 +132,28 @@ class Sequences:
         reference poses rendered for it (no distance cut: the replay applies it)."""
         if self.model is not None:
             return
-        recipe = pipelines.twin_recipe(self.kind, quick=self.args.small)
+        name = detector_recipe_of(self.kind, self.args)
+        recipe = pipelines.twin_recipe(self.kind, quick=self.args.small, recipe=name)
         path = self.cache / f"model_{self.kind}_{cache_key(self.kind, 0, None, self.args)}.npz"
         t0 = time.time()
         if path.is_file() and not self.args.fresh:
             self.model = load_model(path)
         else:
-            self.model = pipelines.twin_detector(self.kind, quick=self.args.small, verbose=True)
+            self.model = pipelines.twin_detector(
+                self.kind, quick=self.args.small, verbose=True, recipe=name
+            )
             save_model(path, self.model)
         self.detect_config = recipe.detect
         self.train_s = time.time() - t0
         t0 = time.time()
         grid = SMALL_REFERENCES if self.args.small else {}
         self.references = pipelines.paper_reference_poses(
-            self.kind, self.rig, self.model, float("inf"), **grid
+            self.kind,
+            self.rig,
+            self.model,
+            float("inf"),
+            **grid,
+            threats=recipe.reference_threats(),
         )
         self.reference_s = time.time() - t0
         log(f"{self.kind}: {len(self.references)} paper reference poses, {self.reference_s:.0f} s")
@@ -157,6 +174,7 @@ class Sequences:
             self.rig,
             n_views=self.args.views,
             step_deg=self.args.step,
+            family=self.args.family,
         )
         seq.save(path)
         return seq
@@ -298,7 +316,34 @@ def pair_separation(seqs, threshold, theta=0.3):
     return out
 
 
-def views_found(seqs, threshold, theta=0.3):
+# The scan of the half turn on which each bag's threat is measured (views_found): 10 degree
+# steps (the quick run: 30).
+EXPOSURE_STEP_DEG = {False: 10.0, True: 30.0}
+GOOD_VISIBILITY = 0.8
+
+
+def exposure(seed, kind, rig, step_deg=10.0, family=False):
+    """How much of the threat of bag `seed` a view can show, over a 10 degree scan of the
+    half turn (`step_deg` steps): the views of visibility >= GOOD_VISIBILITY (projected
+    area, near face-on) and the threat's contrast in them (`sim.threat_contrast`: the median
+    gray-level change over its footprint; a threat behind dense clutter changes the image
+    little even face-on)."""
+    bag = pipelines.family_bag(seed, kind, family)
+    vis, contrast = [], []
+    for g in np.deg2rad(np.arange(0.0, 180.0, step_deg)):
+        vis.append(float(sim.visibility(bag, rig, g)))
+        contrast.append(float(sim.threat_contrast(bag, rig, g)))
+    good = np.asarray(vis) >= GOOD_VISIBILITY
+    c = np.asarray(contrast)[good]
+    return {
+        "good_views": int(good.sum()),
+        "scan_views": int(good.size),
+        "contrast_median": float(np.median(c)) if c.size else 0.0,
+        "contrast_max": float(c.max()) if c.size else 0.0,
+    }
+
+
+def views_found(seqs, threshold, theta=0.3, exposures=None):
     """Per bag with the threat, what the detector gives the loop: the share of views whose
     strongest candidate (score >= threshold) overlaps the ground truth with a_o > theta, the
     share with any candidate, and the span of stage angles (degrees modulo 180: a view and
@@ -328,6 +373,7 @@ def views_found(seqs, threshold, theta=0.3):
                 "found": float(np.mean(found)),
                 "any": float(np.mean(any_)),
                 "span_mod_180_deg": step * len(half),
+                **(exposures or {}).get(seq.name, {}),
             }
         )
     return out
@@ -404,7 +450,15 @@ def run_kind(kind, args, report, recipe):
     )
     entry["confusion"] = {"labels": list(labels), "matrix": cm.tolist()}
     entry["separation"] = pair_separation(seqs, 0.0)
-    entry["views_found"] = views_found(seqs, settings["plain"]["score_threshold"])
+    rig = sim.Rig()
+    exposures = {
+        f"bag {seed}": exposure(seed, threat, rig, EXPOSURE_STEP_DEG[args.small], args.family)
+        for seed, threat in tqdm(bags, desc=f"{kind}: exposure", unit="bag", leave=False)
+        if threat is not None
+    }
+    entry["views_found"] = views_found(
+        seqs, settings["plain"]["score_threshold"], exposures=exposures
+    )
     entry["runtime_s"] = time.time() - t0
     report[kind] = entry
     return settings, entry
@@ -417,15 +471,28 @@ def pct(v, q):
 def write(report, args):
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    suffix = ("_small" if args.small else "") + ("_dev" if args.split == "dev" else "")
+    suffix = (
+        ("_family" if args.family else "")
+        + ("_small" if args.small else "")
+        + ("_dev" if args.split == "dev" else "")
+    )
     if args.bags and not args.small and args.split == "test" and args.bags != 2:
         suffix += f"_{args.bags}bags"
     L = [
         f"# The paper's experiment on digital-twin recorded sequences ({args.split} split)",
         "",
         f"Written by `paper_repro/paper_experiment.py`{' --small' if args.small else ''}"
-        f"{' --choose' if args.choose else ''}; settings from `{report['recipe']}`. "
-        f"Per threat: bags turned in {args.views} steps of {args.step:g} degrees, every view starts one "
+        f"{' --choose' if args.choose else ''}{' --family' if args.family else ''}; "
+        f"settings from `{report['recipe']}`. "
+        + (
+            "Every bag holds another member of the threat's family (`sim.draw_threat` of the "
+            "bag's seed), none of them a training member; the detector is "
+            "`recipes/twin-<threat>-family.toml`'s, trained on renders of other members, and "
+            "the reference poses are renders of some of its training members. "
+            if args.family
+            else ""
+        )
+        + f"Per threat: bags turned in {args.views} steps of {args.step:g} degrees, every view starts one "
         "inspection (Fig. 2: stop at a good pose, at most C_max = 4 moves after a detection not "
         "in GP and D_max = 3 moves without detection, never to a position seen), poses against "
         "the paper's reference groups (eq. 1), the next best view from Table 1 (Table 2), "
@@ -495,15 +562,28 @@ def write(report, args):
             "without G): views whose strongest detection is the threat (a_o > 0.3), views with "
             "any detection, and the stage angles (modulo 180 degrees) those true views cover. "
             "An inspection sees at most 1 + D_max = 4 views before its first detection, so a "
-            "bag whose true views span little of the half turn is missed from most starts:",
+            "bag whose true views span little of the half turn is missed from most starts. "
+            "Beside them, what the bag lets a view show: of a scan of the half turn in "
+            f"{EXPOSURE_STEP_DEG[args.small]:g} degree steps, "
+            f"the views where the threat is near face-on (visibility >= {GOOD_VISIBILITY:g}), and "
+            "the threat's contrast in those views (`sim.threat_contrast`, noise-free: the median "
+            "gray-level change over its footprint; a threat behind dense clutter changes the "
+            "image little however it is turned):",
             "",
-            "| bag | true views | views with a detection | span of the true views (deg, mod 180) |",
-            "|---|---|---|---|",
+            "| bag | true views | views with a detection | span of the true views (deg, mod 180) "
+            "| near face-on views of the scan | threat contrast there (gray levels, median / max) |",
+            "|---|---|---|---|---|---|",
         ]
         for f in e["views_found"]:
+            shown = (
+                f"{f['good_views']} of {f['scan_views']} | "
+                f"{f['contrast_median']:.1f} / {f['contrast_max']:.1f}"
+                if "good_views" in f
+                else "- | -"
+            )
             L.append(
                 f"| {f['bag']} | {100 * f['found']:.1f}% | {100 * f['any']:.1f}% | "
-                f"{f['span_mod_180_deg']:g} |"
+                f"{f['span_mod_180_deg']:g} | {shown} |"
             )
         L += [
             "",
@@ -576,12 +656,29 @@ def main(argv=None):
     parser.add_argument(
         "--record-only", action="store_true", help="only record (and cache) the sequences"
     )
+    parser.add_argument(
+        "--family",
+        action="store_true",
+        help="every bag holds the member of the threat family of its seed; the detector of "
+        "recipes/twin-<threat>-family.toml, the settings of twin-paper-protocol-family.toml",
+    )
     args = parser.parse_args(argv)
     args.split = "dev" if args.choose else "test"
+    args.protocol = FAMILY_RECIPE if args.family else RECIPE
+    if args.family and args.recipe == str(RECIPE):
+        args.recipe = str(FAMILY_RECIPE)
     args.views, args.step = (36, 10.0) if args.small else (180, 2.0)
     if args.bags is not None and args.bags < 1:
         parser.error(f"--bags: expected >= 1, got {args.bags}")
     kinds = THREATS if args.threat == "both" else (args.threat,)
+    if args.family:
+        missing = [k for k in kinds if not (ROOT / "recipes" / f"twin-{k}-family.toml").is_file()]
+        if missing:
+            parser.error(
+                f"--family: no recipes/twin-<threat>-family.toml for {', '.join(missing)} "
+                "(the razor-blade family's blades are too faint at 60 keV for SIFT keypoints, "
+                "threat_realism.md); pass --threat handgun"
+            )
     if args.record_only:
         for kind in kinds:
             source = Sequences(kind, args)
@@ -613,7 +710,7 @@ def main(argv=None):
     write(report, args)
     if args.choose and not args.small:
         data = {
-            "name": "twin-paper-protocol",
+            "name": args.protocol.stem,
             "chosen_by": "paper_repro/paper_experiment.py --choose",
             "n_views": args.views,
             "step_deg": args.step,
@@ -634,7 +731,7 @@ def main(argv=None):
                 },
             }
         pipelines.write_recipe(
-            RECIPE,
+            args.protocol,
             data,
             "The paper's protocol on digital-twin recorded sequences: the inspection's settings,\n"
             "chosen on the development split below by paper_repro/paper_experiment.py --choose\n"
@@ -643,7 +740,7 @@ def main(argv=None):
             "`development` holds the figures (a_o > 0.3) they reached there. Packages: "
             + ", ".join(f"{k} {v}" for k, v in report["packages"].items()),
         )
-        log(f"wrote {RECIPE}")
+        log(f"wrote {args.protocol}")
 
 
 if __name__ == "__main__":

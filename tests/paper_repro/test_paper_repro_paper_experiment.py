@@ -60,4 +60,7 @@ def test_quick_run_of_the_protocol(paper_experiment, tmp_path):
             assert tps == sorted(tps, reverse=True)
         cm = np.array(report[kind]["confusion"]["matrix"])
         assert cm.sum() == 36
+        (bag,) = report[kind]["views_found"]  # the bag with the threat, with its exposure
+        assert 0 <= bag["good_views"] <= bag["scan_views"] == 6
+        assert 0.0 <= bag["contrast_median"] <= bag["contrast_max"]
     assert (tmp_path / "paper_experiment_small.md").read_text().count("| Q-active + G |") == 2
