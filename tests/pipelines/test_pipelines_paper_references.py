@@ -194,3 +194,28 @@ def test_errors_name_the_argument(model):
         pipelines.paper_reference_poses("handgun", RIG, model, 0.7, gammas=180.0)
     with pytest.raises((TypeError, TypeCheckError), match="references"):
         pipelines.paper_poses_skipped("refs")
+
+
+def test_family_members_are_rendered_member_by_member(model):
+    members = [sim.draw_threat("handgun", 60000), sim.draw_threat("handgun", 60001)]
+    grid = {"alphas": (180.0,), "betas": (0.0,), "gammas": (150.0, 180.0)}
+    refs = pipelines.paper_reference_poses("handgun", RIG, model, 0.7, **grid, threats=members)
+    assert len(refs) == 4
+    np.testing.assert_allclose(
+        np.degrees(np.asarray(refs.angles)), [[180.0, 0.0, 150.0], [180.0, 0.0, 180.0]] * 2
+    )
+    assert refs.states == ("DE1", "GP", "DE1", "GP")
+    # member by member: the first two are the first member's own database
+    first = pipelines.paper_reference_poses("handgun", RIG, model, 0.7, **grid, threats=members[:1])
+    assert refs.n_keypoints[:2] == first.n_keypoints
+    # a render of the member itself (independently of the database) matches it best
+    scene = sim.make_scene([], threat=members[1], threat_name="handgun")
+    crop = _render(scene, (180.0, 0.0, 180.0))
+    estimate = estimate_pose(refs.library, reference_features(crop, model=model))
+    assert int(estimate.index) == 4  # 1-based: the fourth reference
+    with pytest.raises(ValueError, match="threats: expected a non-empty sequence"):
+        pipelines.paper_reference_poses("handgun", RIG, model, 0.7, **grid, threats=[])
+    with pytest.raises(ValueError, match="threats: expected a non-empty sequence"):
+        pipelines.paper_reference_poses(
+            "handgun", RIG, model, 0.7, **grid, threats=[sim.procedural_threat("handgun")]
+        )

@@ -305,3 +305,57 @@ def test_good_views_against_brute_force():
         far = [i for i in range(36) if abs((scan[i] - scan[a] + 180) % 360 - 180) >= 60]
         assert b == max(far, key=lambda i: vis[i])
         assert pipelines.good_views(vis, scan, count=1, highest=False) == [int(np.argmin(vis))]
+
+
+def _family_edited(tmp_path, old: str, new: str) -> pathlib.Path:
+    text = pipelines.recipe_path("twin-handgun-family").read_text()
+    assert text.count(old) == 1, old
+    path = tmp_path / "family.toml"
+    path.write_text(text.replace(old, new))
+    return path
+
+
+def test_family_recipe_names_its_members():
+    data = pipelines.load_recipe("twin-handgun-family")
+    recipe = pipelines.twin_recipe("handgun", recipe="twin-handgun-family")
+    assert (recipe.members, recipe.member_seed) == (data["members"], data["member_seed"])
+    refs = recipe.reference_threats()
+    assert len(refs) == data["reference_members"]
+    # the references are the first training members: member i of seed member_seed + i
+    for i, member in enumerate(refs):
+        want = sim.draw_parameters("handgun", data["member_seed"] + i)
+        np.testing.assert_array_equal(np.asarray(member.parameters), np.asarray(want))
+    quick = pipelines.twin_recipe("handgun", quick=True, recipe="twin-handgun-family")
+    assert quick.members < recipe.members and quick.member_seed == recipe.member_seed
+    # the procedural threat's recipes have no members
+    assert pipelines.twin_recipe("handgun").members == 0
+    assert pipelines.twin_recipe("handgun").reference_threats() is None
+
+
+@pytest.mark.parametrize(
+    "old, new, message",
+    [
+        ("members = 24", "members = -1", "members: expected an integer >= 0"),
+        ("members = 24", "members = 2.5", "members: expected an integer"),
+        ("reference_members = 3", "reference_members = 30", "reference_members: expected at most"),
+        ("member_seed = 60000", "member_seed = 'a'", "member_seed: expected an integer"),
+    ],
+)
+def test_family_recipe_names_a_bad_member_count(tmp_path, old, new, message):
+    path = _family_edited(tmp_path, old, new)
+    with pytest.raises(ValueError, match=f"recipe family.toml: {message}"):
+        pipelines.twin_recipe("handgun", recipe=path)
+
+
+def test_family_bag_holds_the_member_of_its_seed():
+    bag = pipelines.family_bag(21001, "handgun", family=True)
+    plain = pipelines.family_bag(21001, "handgun")
+    assert isinstance(bag.threat, sim.Assembly) and isinstance(plain.threat, sim.Slabs)
+    assert bag.threat_name == "handgun"
+    want = sim.draw_parameters("handgun", 21001)
+    np.testing.assert_array_equal(np.asarray(bag.threat.parameters), np.asarray(want))
+    other = pipelines.family_bag(21002, "handgun", family=True)
+    assert not np.array_equal(np.asarray(other.threat.parameters), np.asarray(want))
+    # the bag's clutter is the same with either threat: only the threat differs
+    assert len(bag.groups) == len(plain.groups)
+    assert pipelines.family_bag(27001, None, family=True).threat is None

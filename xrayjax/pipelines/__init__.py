@@ -56,6 +56,8 @@ from ._twin import (
     TwinRecipe as TwinRecipe,
     TwinSystem as TwinSystem,
     clutter_crops as clutter_crops,
+    family_bag as family_bag,
+    family_member as family_member,
     good_views as good_views,
     inspect_bag as inspect_bag,
     scan_states as scan_states,

@@ -87,6 +87,7 @@ def paper_reference_poses(
     alphas: Sequence[float] = PAPER_ALPHAS_DEG,
     betas: Sequence[float] = PAPER_BETAS_DEG,
     gammas: Sequence[float] = PAPER_GAMMAS_DEG,
+    threats: Sequence[Any] | None = None,
 ) -> ReferencePoses:
     """The paper's pose database (eq. 1's f_k) on the twin: the procedural threat `kind`
     alone, noise-free, at every paper pose (alpha, beta, gamma) (`sim.paper_pose_scene`, our
@@ -105,6 +106,9 @@ def paper_reference_poses(
     - `model`: the `AISMModel` whose detections' poses are estimated (its SIFT settings).
     - `max_distance`: the set distance above which eq. 1 gives no pose (state ND).
     - `alphas`, `betas`, `gammas`: the angles in degrees (by default the paper's: 100 poses).
+    - `threats`: instead of the procedural threat, these members of `kind`'s threat family
+      (`sim.draw_threat`), each at every pose (member by member), so that the poses of a
+      family's detections are estimated against several of its shapes.
 
     **Returns:** the `ReferencePoses` in the order of `paper_poses` (gamma fastest): angles
     `(R, 3)` (alpha, beta, gamma) in radians with `angle_names` ("alpha", "beta", "gamma"),
@@ -119,9 +123,19 @@ def paper_reference_poses(
     max_distance = float(max_distance)
     if not max_distance > 0:  # inf accepts every pose
         raise ValueError(f"max_distance: expected a positive set distance, got {max_distance}")
-    alone = sim.make_scene([], threat=sim.procedural_threat(kind), threat_name=kind)
+    if threats is None:
+        threats = [sim.procedural_threat(kind)]
+    else:
+        threats = list(threats)
+        if not threats or not all(isinstance(t, sim.Assembly) for t in threats):
+            raise ValueError(
+                "threats: expected a non-empty sequence of family members (sim.draw_threat), "
+                f"got {[type(t).__name__ for t in threats]}"
+            )
     images, masks, angles, states, vis = [], [], [], [], []
-    for alpha, beta, gamma in paper_poses(alphas, betas, gammas):
+    poses = [(threat, pose) for threat in threats for pose in paper_poses(alphas, betas, gammas)]
+    for threat, (alpha, beta, gamma) in poses:
+        alone = sim.make_scene([], threat=threat, threat_name=kind)
         scene = sim.paper_pose_scene(alone, rig, alpha, beta, gamma)
         image = np.asarray(sim.render(scene, rig, 0.0, None, quantize=True))
         crop = crop_around(image, np.asarray(sim.threat_box(scene, rig, 0.0), float))

@@ -36,7 +36,7 @@ from ._paper_references import (
 from ._protocol import Method, method_from_settings, paper_policy
 from ._recipes import load_recipe
 from ._sequences import ViewRecord, record_view
-from ._twin import _Cache, _log, _quiet, twin_detector, twin_recipe
+from ._twin import _Cache, _log, _quiet, family_bag, twin_detector, twin_recipe
 
 QUICK_REFERENCE_GRID = {"alphas": (180.0,), "betas": (0.0, 60.0)}
 """The reference poses of a quick system: alpha 180 only and beta 0 and 60 degrees, with the
@@ -178,7 +178,9 @@ def paper_twin_system(
             store.write(store.model, lambda path: save_model(path, model))
     if references is None:
         t1 = time.time()
-        references = paper_reference_poses(kind, rig, model, float("inf"), **grid)
+        references = paper_reference_poses(
+            kind, rig, model, float("inf"), **grid, threats=spec.reference_threats()
+        )
         log(f"paper reference poses: {len(references)} renders in {time.time() - t1:.0f} s")
         if store is not None:
             store.write(
@@ -212,7 +214,8 @@ class LiveTwinBag:
     **Arguments:** `system` (a `PaperTwinSystem`), `seed` (the bag:
     `sim.make_bag(jax.random.key(seed), threat)`, procedural textures), `threat` (a threat of
     `sim.THREATS` or None), `n_views`, `step_deg`, `max_candidates` (kept per view),
-    `verbose` (a line on standard error per view rendered).
+    `verbose` (a line on standard error per view rendered), `family` (the threat is the
+    member of its threat family of the bag's seed, `family_bag`).
     """
 
     def __init__(
@@ -224,6 +227,7 @@ class LiveTwinBag:
         step_deg: float = 2.0,
         max_candidates: int = 5,
         verbose: bool = False,
+        family: bool = False,
     ):
         if threat is not None and threat not in sim.THREATS:
             raise ValueError(f"threat: expected one of {sim.THREATS} or None, got {threat!r}")
@@ -234,7 +238,7 @@ class LiveTwinBag:
             )
         self.system, self.seed, self.threat = system, int(seed), threat
         self.max_candidates = max_candidates
-        self.bag = sim.make_bag(jax.random.key(self.seed), threat=threat, textures="procedural")
+        self.bag = family_bag(self.seed, threat, family)
         self.positions_deg = step_deg * np.arange(n_views)
         self._gammas = np.deg2rad(self.positions_deg)
         self.P = np.stack([np.asarray(system.rig.projection(g)) for g in self._gammas])

@@ -70,6 +70,12 @@ class TwinRecipe:
     - `inspection`: the settings of `xrayjax.active.inspect` (`InspectionConfig`: the
       tolerances of the multi-view constraints, the move after no detection, ...), with
       `threshold` the score threshold.
+    - `members`, `member_seed`: 0 for the procedural threat of `kind`; else the detector of a
+      threat family: its training renders are of `members` members of `kind`'s family
+      (`family_member(kind, member_seed + i)`), and each training bag in clutter holds the
+      member of its own seed (`family_bag`); `reference_members`: the paper's reference
+      poses (`paper_reference_poses`) are rendered of the first this many training members
+      (0: of the procedural threat).
     """
 
     kind: str
@@ -82,6 +88,37 @@ class TwinRecipe:
     pose_max_distance: float
     score_threshold: float
     inspection: InspectionConfig
+    members: int = 0
+    member_seed: int = 0
+    reference_members: int = 0
+
+    def reference_threats(self) -> list[sim.Assembly] | None:
+        """The family members the paper's reference poses are rendered of (None: the
+        procedural threat)."""
+        if not self.reference_members:
+            return None
+        return [
+            family_member(self.kind, self.member_seed + i) for i in range(self.reference_members)
+        ]
+
+
+def _count(read: _Reader, key: str, value: Any) -> int:
+    if read.integer(key, value) < 0:
+        read.fail(key, "an integer >= 0", value)
+    return int(value)
+
+
+def family_member(kind: str, seed: int) -> sim.Assembly:
+    """The member of `kind`'s threat family of `seed` (`sim.draw_threat(kind, seed)`)."""
+    return sim.draw_threat(kind, int(seed))
+
+
+def family_bag(seed: int, kind: str | None, family: bool = False) -> sim.Scene:
+    """The twin bag of `seed` (procedural textures) with threat `kind` (or none); with
+    `family`, the threat is the member of `kind`'s family of the same seed
+    (`family_member(kind, seed)`), so that every bag holds another shape."""
+    threat = family_member(kind, seed) if family and kind is not None else kind
+    return sim.make_bag(jax.random.key(seed), threat=threat, textures="procedural")
 
 
 # Keys of a twin recipe file: the settings (also those a `[quick]` table may replace) and the
@@ -98,6 +135,7 @@ _SETTINGS = (
     "detect",
     "inspection",
 )
+_OPTIONAL = ("members", "member_seed", "reference_members")
 _RECORD = ("name", "chosen_by", "split", "development")
 
 
@@ -123,14 +161,14 @@ def twin_recipe(
     data = load_recipe(f"twin-{kind}" if recipe is None else recipe)
     read = _Reader(data["path"])
     settings = {key: value for key, value in data.items() if key != "path"}
-    read.keys("", settings, (*_SETTINGS, "quick", *_RECORD), "a twin recipe key")
+    read.keys("", settings, (*_SETTINGS, *_OPTIONAL, "quick", *_RECORD), "a twin recipe key")
     missing = [key for key in _SETTINGS if key not in data]
     if missing:
         raise read.error("", f"missing {', '.join(missing)}")
     if quick:
         variant = read.table("quick", data.get("quick"), "a [quick] table")
         for key, value in variant.items():
-            if key not in _SETTINGS or key == "kind":
+            if key not in (*_SETTINGS, *_OPTIONAL) or key == "kind":
                 raise read.error(f"[quick] {key}", "not a setting it can replace")
             if key in ("train", "detect", "inspection"):
                 base = data.get(key)
@@ -142,7 +180,7 @@ def twin_recipe(
         read.fail("kind", f"{kind!r} (asked for the {kind} recipe)", data["kind"])
     threshold = read.number("score_threshold", data["score_threshold"])
     system = "the twin system"
-    return TwinRecipe(
+    out = TwinRecipe(
         kind=kind,
         train_poses=read.poses("train_poses", data["train_poses"]),
         train=read.config("[train]", TrainConfig, data["train"]),
@@ -157,7 +195,17 @@ def twin_recipe(
         inspection=read.config(
             "[inspection]", InspectionConfig, data["inspection"], {"threshold": threshold}, system
         ),
+        members=_count(read, "members", data.get("members", 0)),
+        member_seed=_count(read, "member_seed", data.get("member_seed", 0)),
+        reference_members=_count(read, "reference_members", data.get("reference_members", 0)),
     )
+    if out.reference_members > out.members:
+        read.fail(
+            "reference_members",
+            f"at most members = {out.members} (training members)",
+            out.reference_members,
+        )
+    return out
 
 
 def _log(message: str) -> None:
@@ -250,15 +298,18 @@ def good_views(
     return chosen
 
 
-def clutter_crops(kind: str, rig, seeds, progress: bool = False) -> list[np.ndarray]:
+def clutter_crops(
+    kind: str, rig, seeds, progress: bool = False, family: bool = False
+) -> list[np.ndarray]:
     """Training crops of the threat in clutter: the two good-pose views (`good_views`, a
     10 degree stage scan) of the twin bags with the given seeds, cut tightly to the threat's
     box (noise key: the bag seed folded with the view's rank). `progress`: a progress bar
-    over the bags on standard error."""
+    over the bags on standard error. `family`: each bag holds the member of its seed of
+    `kind`'s threat family (`family_bag`)."""
     scan = np.arange(0.0, 360.0, 10.0)
     crops = []
     for seed in _bar(seeds, f"{kind} in clutter", "bag", progress):
-        bag = sim.make_bag(jax.random.key(seed), threat=kind, textures="procedural")
+        bag = family_bag(seed, kind, family)
         vis = np.array([float(sim.visibility(bag, rig, np.deg2rad(g))) for g in scan])
         for j, i in enumerate(good_views(vis, scan)):
             key = jax.random.fold_in(jax.random.key(seed), j)
@@ -332,16 +383,22 @@ def twin_detector(
     spec = twin_recipe(kind, quick, recipe)
     log = _log if verbose else _quiet
     rig = sim.Rig()
-    scene = _alone(kind)
+    scenes = [_alone(kind)]
+    if spec.members:
+        scenes = [
+            sim.make_scene([], threat=family_member(kind, spec.member_seed + i), threat_name=kind)
+            for i in range(spec.members)
+        ]
     t0 = time.time()
     crops = []
     key = jax.random.key(7)
-    for gamma, tilt in _bar(spec.train_poses, f"{kind} alone", "render", verbose):
+    renders = [(scene, pose) for scene in scenes for pose in spec.train_poses]
+    for scene, (gamma, tilt) in _bar(renders, f"{kind} alone", "render", verbose):
         key, sub = jax.random.split(key)
         image, box, _ = _render(scene, rig, gamma, tilt, sub)
         crops.append(crop_around(image, box))
     n_alone = len(crops)
-    crops += clutter_crops(kind, rig, spec.clutter_seeds, progress=verbose)
+    crops += clutter_crops(kind, rig, spec.clutter_seeds, progress=verbose, family=spec.members > 0)
     negatives = _negatives(rig, spec.negative_seeds, progress=verbose) or None
     n_negatives = 0 if negatives is None else len(negatives)
     t_train = time.time()

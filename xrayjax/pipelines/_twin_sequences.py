@@ -12,6 +12,7 @@ from xrayjax.detection import DetectConfig, Detections, detect
 
 from ._paper_references import paper_view_state
 from ._sequences import RecordedSequence, record_sequence
+from ._twin import family_bag
 
 
 def twin_bag_sequence(
@@ -26,6 +27,7 @@ def twin_bag_sequence(
     max_candidates: int = 5,
     progress: bool = True,
     detector: Callable[[np.ndarray], Detections] | None = None,
+    family: bool = False,
 ) -> RecordedSequence:
     """Render the twin bag of `seed` (procedural textures) at `n_views` stage angles
     `0, step_deg, ...` and record it: detections of `model` with `detect_config`, each
@@ -42,6 +44,8 @@ def twin_bag_sequence(
     - `detect_config`: detection settings, threshold 0 (the replay applies thresholds).
     - `n_views`, `step_deg`: the sequence (the paper: 180 views, 2 degrees).
     - `detector`: instead of `detect(model, image, detect_config)`.
+    - `family`: the bag's threat is the member of `threat`'s family of the bag's seed
+      (`family_bag`: every bag another shape).
 
     **Returns:** a `RecordedSequence` named `bag <seed>`.
     """
@@ -51,7 +55,7 @@ def twin_bag_sequence(
             f"got {n_views} and {step_deg}"
         )
     rig = sim.Rig() if rig is None else rig
-    bag = sim.make_bag(jax.random.key(seed), threat=threat, textures="procedural")
+    bag = family_bag(seed, threat, family)
     positions = step_deg * np.arange(n_views)
     gammas = np.deg2rad(positions)
     P = np.stack([np.asarray(rig.projection(g)) for g in gammas])
