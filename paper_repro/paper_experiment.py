@@ -460,8 +460,43 @@ def run_kind(kind, args, report, recipe):
         seqs, settings["plain"]["score_threshold"], exposures=exposures
     )
     entry["runtime_s"] = time.time() - t0
+    entry["family"] = bool(args.family)
     report[kind] = entry
     return settings, entry
+
+
+def family_change(kind, entry, plain_json) -> list[str]:
+    """With --family: the same bags and methods with the procedural threat (the plain run's
+    results file, when it holds this threat), F1 at a_o > 0.3 side by side."""
+    if not entry.get("family") or not plain_json.is_file():
+        return []
+    plain = json.loads(plain_json.read_text()).get(kind)
+    if plain is None or plain.get("bags") != entry["bags"]:
+        return []
+    lines = [
+        "",
+        f"How the table changes from the procedural {kind.replace('_', ' ')} "
+        f"(`{plain_json.name}`: the same bags, seeds and starts, the threat the one shape the "
+        "procedural detector was trained on) to a family member per bag; F1 at a_o > 0.3 "
+        "(95% interval):",
+        "",
+        "| method | procedural threat | family member per bag |",
+        "|---|---|---|",
+    ]
+    for label, r in entry["rows"].items():
+        q = plain["rows"].get(label)
+        if q is None:
+            continue
+        cell = lambda x: (
+            f"{x['prf'][0]['f1']:.3f}"
+            + (
+                f" ({x['intervals'][0]['f1'][0]:.3f}-{x['intervals'][0]['f1'][1]:.3f})"
+                if x["intervals"]
+                else ""
+            )
+        )
+        lines.append(f"| {label} | {cell(q)} | {cell(r)} |")
+    return lines
 
 
 def pct(v, q):
@@ -524,6 +559,7 @@ def write(report, args):
                 f"| {label} | {fmt(r['prf'][0])} | {fmt(r['prf'][1])} | {fmt(r['prf'][2])} | {ptxt} | {ivt} | "
                 f"{r['prf'][0]['false_alarms']:.3f} | {r['mean_views']:.2f} |"
             )
+        L += family_change(kind, e, out / f"paper_experiment{suffix.replace('_family', '')}.json")
         s = e["settings"]
         L += [
             "",

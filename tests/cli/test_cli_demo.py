@@ -60,6 +60,21 @@ def test_demo_command(cache, tmp_path, capsys, monkeypatch):
     assert len(list(cache.glob("models/twin-handgun-quick-*.paper-references.npz"))) == 1
 
 
+@pytest.mark.slow
+def test_family_demo_inspects_the_member_of_the_bag_seed(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("XRAYJAX_CACHE", str(tmp_path / "cache"))
+    out = tmp_path / "demo.png"
+    code = main([*DEMO, "--family", "--seed", "21001", "--out", str(out)])
+    captured = capsys.readouterr()
+    assert code == 0 and out.is_file()
+    assert "inspecting bag 21001 (handgun, its family member) from position 30" in captured.out
+    assert "settings of twin-paper-protocol-family.toml" in captured.out
+    assert "ground truth: " in captured.out
+    # the quick family recipe: 3 members at 3 poses; references of 1 member at 10 poses
+    assert "handgun alone" in captured.err and "paper reference poses: 10 renders" in captured.err
+    assert len(list((tmp_path / "cache").glob("models/twin-handgun-quick-*.npz"))) == 2
+
+
 def test_second_demo_reads_the_cache_and_retrain_trains(cache, tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("XRAYJAX_CACHE", str(cache))
     if not list(cache.glob("models/twin-handgun-quick-*.paper-references.npz")):
@@ -150,6 +165,10 @@ def test_demo_names_a_bad_recipe(tmp_path, capsys):
         (["--step", "7"], "--step: expected a divisor of 360 degrees, got 7"),
         (["--out", "no/such/folder/demo.png"], "--out: the folder 'no/such/folder' does not"),
         (["--out", "demo.jpg"], r"--out: expected a \.png file"),
+        (
+            ["--family", "--threat", "razor_blade"],
+            r"--family: no family detector recipe for the razor_blade \(twin-razor_blade-family",
+        ),
     ],
 )
 def test_demo_checks_its_arguments_before_any_work(flags, message, monkeypatch, capsys):

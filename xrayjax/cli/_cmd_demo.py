@@ -66,9 +66,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--protocol",
-        default="twin-paper-protocol",
+        default=None,
         help="the recipe of the loop's settings per threat (score threshold, pose distance "
-        "cut, eps0, eps1, centre; default twin-paper-protocol)",
+        "cut, eps0, eps1, centre; default twin-paper-protocol, with --family "
+        "twin-paper-protocol-family)",
+    )
+    parser.add_argument(
+        "--family",
+        action="store_true",
+        help="the bag holds the member of the threat's family of its seed (another shape "
+        "for every seed), found by the family's detector (default recipe twin-<threat>-family, "
+        "protocol twin-paper-protocol-family)",
     )
     parser.add_argument(
         "--retrain",
@@ -101,6 +109,21 @@ def run(args: argparse.Namespace) -> int:
 
     from xrayjax import active, pipelines
 
+    if args.family:
+        if args.recipe is None:
+            args.recipe = f"twin-{kind}-family"
+            try:
+                pipelines.recipe_path(args.recipe)
+            except (FileNotFoundError, ValueError):
+                raise SystemExit(
+                    f"--family: no family detector recipe for the {kind} "
+                    f"({args.recipe}.toml); the family's razor blades are too faint at the "
+                    "rig's 60 keV for SIFT keypoints"
+                ) from None
+        if args.protocol is None:
+            args.protocol = "twin-paper-protocol-family"
+    if args.protocol is None:
+        args.protocol = "twin-paper-protocol"
     try:
         pipelines.twin_recipe(kind, args.quick, args.recipe)
     except (FileNotFoundError, ValueError) as error:
@@ -157,7 +180,9 @@ def run(args: argparse.Namespace) -> int:
     )
 
     threat = None if args.threat == "none" else kind
-    bag = pipelines.LiveTwinBag(system, args.seed, threat, n_views, args.step, verbose=True)
+    bag = pipelines.LiveTwinBag(
+        system, args.seed, threat, n_views, args.step, verbose=True, family=args.family
+    )
     rng = np.random.default_rng(args.seed)
     if args.start is None:
         start = int(rng.integers(len(bag)))
@@ -166,7 +191,8 @@ def run(args: argparse.Namespace) -> int:
         start = int(np.argmin(np.abs(delta)))
     method = system.method(args.strategy, validate=not args.no_validate)
     print(
-        f"inspecting bag {args.seed} ({threat or 'no threat'}) from position {start} "
+        f"inspecting bag {args.seed} ({threat or 'no threat'}"
+        f"{', its family member' if args.family and threat else ''}) from position {start} "
         f"({bag.positions_deg[start]:g} deg): {method.label}, score threshold "
         f"{method.loop.threshold:g}, settings of {pathlib.Path(system.protocol).name}"
     )
