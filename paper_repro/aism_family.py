@@ -65,7 +65,7 @@ from xrayjax.detection import (
     train_aism,
 )
 from xrayjax.evaluation import iou_matrix, match_detections, precision_recall_f1
-from xrayjax.pipelines import DetectorRecipe, detector_recipe, good_views
+from xrayjax.pipelines import DetectorRecipe, clutter_crops, detector_recipe, good_views
 
 HERE = pathlib.Path(__file__).resolve().parent
 RESULTS = HERE / "results"
@@ -96,6 +96,7 @@ SMALL = {
     "composites": 5,
     "gdxray_crops": 4,
     "codebook_size": 300,
+    "clutter_bags": 1,
 }
 
 
@@ -129,6 +130,13 @@ class TwinRenders:
     negative_seeds: tuple[int, ...]
     negative_gammas: tuple[float, ...]
     calibration_seeds: tuple[int, ...]
+    clutter_seeds: tuple[int, ...] = ()
+
+
+# Seeds of the training bags in clutter of a `--clutter-bags N` development run: 63001 ... (each
+# holds the member of its seed; disjoint from the training members, the development bags and
+# their members).
+CLUTTER_SEED = 63000
 
 
 def twin_renders(recipe: DetectorRecipe) -> TwinRenders:
@@ -188,6 +196,11 @@ def twin_renders(recipe: DetectorRecipe) -> TwinRenders:
                 "a non-empty list of seeds (integers >= 0)",
             )
         ),
+        clutter_seeds=tuple(
+            get("clutter_seeds", seeds, "a list of seeds (integers >= 0)")
+            if "clutter_seeds" in table
+            else ()
+        ),
     )
 
 
@@ -201,15 +214,18 @@ class Model:
     renders: TwinRenders
 
 
-def models_of(small: bool, members: int | None) -> list[Model]:
-    """The compared models from their recipes (`members` overrides the twin recipes'; the quick
-    run takes `SMALL`'s sizes)."""
+def models_of(small: bool, members: int | None, clutter_bags: int | None = None) -> list[Model]:
+    """The compared models from their recipes (`members` and `clutter_bags` override the twin
+    recipes'; the quick run takes `SMALL`'s sizes)."""
     out = []
     for name in TWIN_RECIPES:
         recipe = detector_recipe(name)
         renders = twin_renders(recipe)
         if members is not None:
             renders = dataclasses.replace(renders, members=members)
+        if clutter_bags is not None:
+            seeds = tuple(CLUTTER_SEED + 1 + j for j in range(clutter_bags))
+            renders = dataclasses.replace(renders, clutter_seeds=seeds)
         if small:
             renders = dataclasses.replace(
                 renders,
@@ -218,6 +234,7 @@ def models_of(small: bool, members: int | None) -> list[Model]:
                 negative_seeds=renders.negative_seeds[: SMALL["negative_bags"]],
                 negative_gammas=renders.negative_gammas[: SMALL["views_per_bag"]],
                 calibration_seeds=renders.calibration_seeds[: SMALL["calibration_bags"]],
+                clutter_seeds=renders.clutter_seeds[: SMALL["clutter_bags"]],
             )
         out.append(Model(name, recipe, renders))
     out.append(Model("gdxray-crops", detector_recipe(GDXRAY_RECIPE), out[0].renders))
@@ -235,7 +252,10 @@ def quick_train(recipe: DetectorRecipe, small: bool):
 
 
 def member_crops(renders: TwinRenders, rig: sim.Rig) -> list[np.ndarray]:
-    """Training crops of the family members, each alone at every pose, cut around its box."""
+    """Training crops of the family members, each alone at every pose, cut around its box;
+    then, of each training bag in clutter (`clutter_seeds`, each holding the member of its
+    seed, `pipelines.family_bag`), its two views of highest visibility cut tightly to the
+    member's box (`pipelines.clutter_crops`)."""
     crops = []
     bar = tqdm(
         range(renders.members), desc="twin members", unit="member", file=sys.stderr, leave=False
@@ -249,6 +269,8 @@ def member_crops(renders: TwinRenders, rig: sim.Rig) -> list[np.ndarray]:
             image = np.asarray(sim.render(scene, rig, g, key, tilt=t, quantize=True))
             box = np.asarray(sim.threat_box(scene, rig, g, t), float)
             crops.append(crop_around(image, box, margin=renders.crop_margin))
+    if renders.clutter_seeds:
+        crops += clutter_crops("handgun", rig, renders.clutter_seeds, progress=True, family=True)
     return crops
 
 
@@ -446,6 +468,13 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--members", type=int, default=None, help="members per twin model (development runs)"
     )
+    parser.add_argument(
+        "--clutter-bags",
+        type=int,
+        default=None,
+        help="training bags in clutter per twin model (development runs; seeds from "
+        f"{CLUTTER_SEED + 1}, each holding the member of its seed)",
+    )
     parser.add_argument("--gdxray", default=None, help="GDXray root (default: $XRAYJAX_GDXRAY)")
     parser.add_argument("--out", default=str(RESULTS), help="results folder")
     args = parser.parse_args(argv)
@@ -453,12 +482,17 @@ def main(argv=None) -> int:
         parser.error(f"--members: expected an integer >= 1, got {args.members}")
     if args.members is not None and args.split == "test":
         parser.error("--members: only with --split dev (the test run takes the recipes')")
+    if args.clutter_bags is not None and (args.clutter_bags < 0 or args.split == "test"):
+        parser.error(
+            f"--clutter-bags: expected an integer >= 0 with --split dev, got {args.clutter_bags}"
+            f"{' with --split test' if args.split == 'test' else ''}"
+        )
     data = gdx.open_gdxray(args.gdxray)
     if data is None:
         return 1
     t_start = time.time()
     out = pathlib.Path(args.out)
-    models = models_of(args.small, args.members)
+    models = models_of(args.small, args.members, args.clutter_bags)
     rig = sim.Rig()
     n_comp = SMALL["composites"] if args.small else N_COMPOSITES
     n_dev_bags = SMALL["dev_bags"] if args.small else DEV_BAGS
@@ -529,6 +563,7 @@ def main(argv=None) -> int:
         "recipes": {m.name: pathlib.Path(m.recipe.data["path"]).name for m in models},
         "renders": dataclasses.asdict(base),
         "members_override": args.members,
+        "clutter_bags_override": args.clutter_bags,
         "twin_render_s": render_s,
         "n_training_crops": {},
         "train_s": {},
@@ -608,6 +643,7 @@ def main(argv=None) -> int:
     suffix = (
         ("_dev" if args.split == "dev" else "")
         + (f"_m{args.members}" if args.members is not None else "")
+        + (f"_c{args.clutter_bags}" if args.clutter_bags is not None else "")
         + ("_small" if args.small else "")
     )
     out.mkdir(parents=True, exist_ok=True)
@@ -707,13 +743,22 @@ def report_lines(report, args) -> list[str]:
         "",
         f"Generated by `paper_repro/aism_family.py{' --small' if args.small else ''}"
         f"{' --split dev' if args.split == 'dev' else ''}"
-        f"{f' --members {args.members}' if args.members else ''}` (module docstring: the "
+        f"{f' --members {args.members}' if args.members else ''}"
+        f"{f' --clutter-bags {args.clutter_bags}' if args.clutter_bags is not None else ''}` "
+        "(module docstring: the "
         f"protocol); recipes {', '.join(f'`{r}`' for r in report['recipes'].values())}. "
         f"Twin training renders: {base.members} members of the handgun family "
         f"(seeds from {base.member_seed}), each alone at {len(base.poses)} poses "
         f"(stage angle, tilt in degrees: {', '.join(f'({g:g}, {t:g})' for g, t in base.poses)}), "
-        f"cut around their boxes: {len(base.poses) * base.members} crops; "
-        f"{len(base.negative_seeds) * len(base.negative_gammas)} threat-free twin views the "
+        f"cut around their boxes: {len(base.poses) * base.members} crops"
+        + (
+            f", and the two views of highest visibility of {len(base.clutter_seeds)} training "
+            f"bags in clutter (seeds {base.clutter_seeds[0]}-{base.clutter_seeds[-1]}, each "
+            "holding the member of its seed), cut to the member's box; "
+            if base.clutter_seeds
+            else "; "
+        )
+        + f"{len(base.negative_seeds) * len(base.negative_gammas)} threat-free twin views the "
         f"training negatives, {len(base.calibration_seeds) * len(base.negative_gammas)} others "
         "the calibration images. Training crops: "
         + ", ".join(f"{k} {v}" for k, v in report["n_training_crops"].items())

@@ -192,3 +192,30 @@ def test_command_line_errors(aism_family, capsys):
     with pytest.raises(SystemExit):
         aism_family.main(["--members", "8"])
     assert "only with --split dev" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        aism_family.main(["--clutter-bags", "-1", "--split", "dev"])
+    assert "--clutter-bags: expected an integer >= 0 with --split dev" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        aism_family.main(["--clutter-bags", "4"])
+    assert "with --split test" in capsys.readouterr().err
+
+
+def test_training_bags_in_clutter_are_an_override_or_a_recipe_key(aism_family, tmp_path):
+    (twin, _, crops_only) = aism_family.models_of(False, None, 3)
+    seeds = twin.renders.clutter_seeds
+    assert seeds == (63001, 63002, 63003) and crops_only.renders.clutter_seeds == seeds
+    # disjoint from the training members, the development bags and their members
+    used = set(range(twin.renders.member_seed, twin.renders.member_seed + twin.renders.members))
+    used |= {aism_family.DEV_BAG_SEED + i for i in range(1, aism_family.DEV_BAGS + 1)}
+    used |= {aism_family.DEV_MEMBER_SEED + i for i in range(1, aism_family.DEV_BAGS + 1)}
+    assert not used & set(seeds)
+    assert aism_family.models_of(False, None)[0].renders.clutter_seeds == ()
+    text = (ROOT / "recipes" / "twin-family-handgun.toml").read_text()
+    path = tmp_path / "twin-family-handgun.toml"
+    path.write_text(text.replace("crop_margin = 0.1\n", "crop_margin = 0.1\nclutter_seeds = [5]\n"))
+    assert aism_family.twin_renders(detector_recipe(path)).clutter_seeds == (5,)
+    path.write_text(
+        text.replace("crop_margin = 0.1\n", "crop_margin = 0.1\nclutter_seeds = [-5]\n")
+    )
+    with pytest.raises(ValueError, match=r"\[protocol\] clutter_seeds: expected a list of seeds"):
+        aism_family.twin_renders(detector_recipe(path))
