@@ -198,6 +198,18 @@ def test_command_line_errors(aism_family, capsys):
     with pytest.raises(SystemExit):
         aism_family.main(["--clutter-bags", "4"])
     assert "with --split test" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        aism_family.main(["--calibration-bags", "0", "--split", "dev"])
+    assert "--calibration-bags: expected an integer >= 1" in capsys.readouterr().err
+
+
+def test_more_calibration_bags_keep_the_recipes_first(aism_family):
+    own = aism_family.models_of(False, None)[0].renders.calibration_seeds
+    more = aism_family.models_of(False, None, None, len(own) + 2)[0].renders
+    assert more.calibration_seeds == (*own, 64001, 64002)
+    assert not set(more.calibration_seeds) & set(more.negative_seeds)
+    fewer = aism_family.models_of(False, None, None, 1)[0].renders
+    assert fewer.calibration_seeds == own[:1]
 
 
 def test_training_bags_in_clutter_are_an_override_or_a_recipe_key(aism_family, tmp_path):
