@@ -129,6 +129,7 @@ def test_tiny_run_writes_tables_that_obey_their_identities(
         "composites": 2,
         "gdxray_crops": 2,
         "codebook_size": 40,
+        "clutter_bags": 0,
     }
     monkeypatch.setattr(aism_family, "SMALL", tiny)
     out = tmp_path / "results"
