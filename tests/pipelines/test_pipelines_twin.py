@@ -359,3 +359,16 @@ def test_family_bag_holds_the_member_of_its_seed():
     # the bag's clutter is the same with either threat: only the threat differs
     assert len(bag.groups) == len(plain.groups)
     assert pipelines.family_bag(27001, None, family=True).threat is None
+
+
+def test_training_renders_of_a_family_recipe_are_its_members():
+    from xrayjax.pipelines._twin import _training_scenes
+
+    spec = pipelines.twin_recipe("handgun", quick=True, recipe="twin-handgun-family")
+    scenes = _training_scenes(spec)
+    assert len(scenes) == spec.members
+    for i, scene in enumerate(scenes):
+        want = sim.draw_parameters("handgun", spec.member_seed + i)
+        np.testing.assert_array_equal(np.asarray(scene.threat.parameters), np.asarray(want))
+    (plain,) = _training_scenes(pipelines.twin_recipe("handgun"))
+    assert isinstance(plain.threat, sim.Slabs)

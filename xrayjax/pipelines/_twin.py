@@ -270,6 +270,19 @@ def _alone(kind: str) -> sim.Scene:
     return sim.make_scene([], threat=sim.procedural_threat(kind), threat_name=kind)
 
 
+def _training_scenes(spec: TwinRecipe) -> list[sim.Scene]:
+    """The threat alone as the recipe's training renders show it: the procedural threat, or
+    each of its family's training members (`members` from `member_seed`)."""
+    if not spec.members:
+        return [_alone(spec.kind)]
+    return [
+        sim.make_scene(
+            [], threat=family_member(spec.kind, spec.member_seed + i), threat_name=spec.kind
+        )
+        for i in range(spec.members)
+    ]
+
+
 def _render(scene, rig, gamma_deg, tilt_deg=0.0, key=None):
     g, t = np.deg2rad(gamma_deg), np.deg2rad(tilt_deg)
     image = np.asarray(sim.render(scene, rig, g, key, tilt=t, quantize=True))
@@ -383,12 +396,7 @@ def twin_detector(
     spec = twin_recipe(kind, quick, recipe)
     log = _log if verbose else _quiet
     rig = sim.Rig()
-    scenes = [_alone(kind)]
-    if spec.members:
-        scenes = [
-            sim.make_scene([], threat=family_member(kind, spec.member_seed + i), threat_name=kind)
-            for i in range(spec.members)
-        ]
+    scenes = _training_scenes(spec)
     t0 = time.time()
     crops = []
     key = jax.random.key(7)
@@ -585,7 +593,8 @@ def twin_system(
 ) -> TwinSystem:
     """The detector of `twin_recipe(kind, quick, recipe)` (`twin_detector`), the reference
     poses rendered for it, the transition model from stage scans of the threat and the Q
-    matrix from it; trained and rendered once, then read from the cache.
+    matrix from it; trained and rendered once, then read from the cache. For a recipe of a
+    threat family, the reference poses and stage scans are of its first training member.
 
     **Arguments:**
 
@@ -605,7 +614,7 @@ def twin_system(
     spec = twin_recipe(kind, quick, recipe)
     log = _log if verbose else _quiet
     rig = sim.Rig()
-    scene = _alone(kind)
+    scene = _training_scenes(spec)[0]
     store = None if cache is False or cache is None else _Cache(kind, quick, recipe, cache, log)
     t0 = time.time()
     model = views = None
