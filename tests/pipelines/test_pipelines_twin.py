@@ -362,13 +362,11 @@ def test_family_bag_holds_the_member_of_its_seed():
 
 
 def test_training_renders_of_a_family_recipe_are_its_members():
-    from xrayjax.pipelines._twin import _training_scenes
-
     spec = pipelines.twin_recipe("handgun", quick=True, recipe="twin-handgun-family")
-    scenes = _training_scenes(spec)
+    scenes = spec.threat_scenes()
     assert len(scenes) == spec.members
     for i, scene in enumerate(scenes):
         want = sim.draw_parameters("handgun", spec.member_seed + i)
         np.testing.assert_array_equal(np.asarray(scene.threat.parameters), np.asarray(want))
-    (plain,) = _training_scenes(pipelines.twin_recipe("handgun"))
+    (plain,) = pipelines.twin_recipe("handgun").threat_scenes()
     assert isinstance(plain.threat, sim.Slabs)

@@ -92,6 +92,18 @@ class TwinRecipe:
     member_seed: int = 0
     reference_members: int = 0
 
+    def threat_scenes(self) -> list[sim.Scene]:
+        """The threat alone as the training renders show it: the procedural threat of
+        `kind`, or each training member of its family (`members` from `member_seed`)."""
+        if not self.members:
+            return [_alone(self.kind)]
+        return [
+            sim.make_scene(
+                [], threat=family_member(self.kind, self.member_seed + i), threat_name=self.kind
+            )
+            for i in range(self.members)
+        ]
+
     def reference_threats(self) -> list[sim.Assembly] | None:
         """The family members the paper's reference poses are rendered of (None: the
         procedural threat)."""
@@ -270,19 +282,6 @@ def _alone(kind: str) -> sim.Scene:
     return sim.make_scene([], threat=sim.procedural_threat(kind), threat_name=kind)
 
 
-def _training_scenes(spec: TwinRecipe) -> list[sim.Scene]:
-    """The threat alone as the recipe's training renders show it: the procedural threat, or
-    each of its family's training members (`members` from `member_seed`)."""
-    if not spec.members:
-        return [_alone(spec.kind)]
-    return [
-        sim.make_scene(
-            [], threat=family_member(spec.kind, spec.member_seed + i), threat_name=spec.kind
-        )
-        for i in range(spec.members)
-    ]
-
-
 def _render(scene, rig, gamma_deg, tilt_deg=0.0, key=None):
     g, t = np.deg2rad(gamma_deg), np.deg2rad(tilt_deg)
     image = np.asarray(sim.render(scene, rig, g, key, tilt=t, quantize=True))
@@ -396,7 +395,7 @@ def twin_detector(
     spec = twin_recipe(kind, quick, recipe)
     log = _log if verbose else _quiet
     rig = sim.Rig()
-    scenes = _training_scenes(spec)
+    scenes = spec.threat_scenes()
     t0 = time.time()
     crops = []
     key = jax.random.key(7)
@@ -614,7 +613,7 @@ def twin_system(
     spec = twin_recipe(kind, quick, recipe)
     log = _log if verbose else _quiet
     rig = sim.Rig()
-    scene = _training_scenes(spec)[0]
+    scene = spec.threat_scenes()[0]
     store = None if cache is False or cache is None else _Cache(kind, quick, recipe, cache, log)
     t0 = time.time()
     model = views = None
