@@ -323,8 +323,8 @@ GOOD_VISIBILITY = 0.8
 
 
 def exposure(seed, kind, rig, step_deg=10.0, family=False):
-    """How much of the threat of bag `seed` a view can show, over a 10 degree scan of the
-    half turn (`step_deg` steps): the views of visibility >= GOOD_VISIBILITY (projected
+    """How much of the threat of bag `seed` a view can show, over a scan of the half turn in
+    `step_deg` steps (the family's member with `family`): the views of visibility >= GOOD_VISIBILITY (projected
     area, near face-on) and the threat's contrast in them (`sim.threat_contrast`: the median
     gray-level change over its footprint; a threat behind dense clutter changes the image
     little even face-on)."""
