@@ -62,7 +62,8 @@ def paper_poses_skipped(
 ) -> tuple[tuple[float, float, float], ...]:
     """The poses of the grid (`paper_poses`) that `paper_reference_poses` left out (no
     object standing out, or no keypoint on it): those with no reference within 1e-3 degrees
-    (the references' angles may be float32 radians).
+    (the references' angles may be float32 radians). For a database of several family
+    members (`threats`), the poses that no member kept.
     """
     if not isinstance(references, ReferencePoses):
         raise TypeError(f"references: expected ReferencePoses, got {type(references).__name__}")
