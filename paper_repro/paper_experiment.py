@@ -476,8 +476,9 @@ def family_change(kind, entry, plain_json) -> list[str]:
     lines = [
         "",
         f"How the table changes from the procedural {kind.replace('_', ' ')} "
-        f"(`{plain_json.name}`: the same bags, seeds and starts, the threat the one shape the "
-        "procedural detector was trained on) to a family member per bag; F1 at a_o > 0.3 "
+        f"(`{plain_json.name}`: the bags of the same seeds and the same starts, the threat the "
+        "one shape the procedural detector was trained on; a bag's clutter is drawn from its "
+        "seed but placed around its own threat) to a family member per bag; F1 at a_o > 0.3 "
         "(95% interval):",
         "",
         "| method | procedural threat | family member per bag |",

@@ -356,8 +356,9 @@ def test_family_bag_holds_the_member_of_its_seed():
     np.testing.assert_array_equal(np.asarray(bag.threat.parameters), np.asarray(want))
     other = pipelines.family_bag(21002, "handgun", family=True)
     assert not np.array_equal(np.asarray(other.threat.parameters), np.asarray(want))
-    # the bag's clutter is the same with either threat: only the threat differs
-    assert len(bag.groups) == len(plain.groups)
+    # a bag of one seed draws the same member every time
+    again = pipelines.family_bag(21001, "handgun", family=True)
+    np.testing.assert_array_equal(np.asarray(again.threat.parameters), np.asarray(want))
     assert pipelines.family_bag(27001, None, family=True).threat is None
 
 

@@ -128,7 +128,9 @@ def family_member(kind: str, seed: int) -> sim.Assembly:
 def family_bag(seed: int, kind: str | None, family: bool = False) -> sim.Scene:
     """The twin bag of `seed` (procedural textures) with threat `kind` (or none); with
     `family`, the threat is the member of `kind`'s family of the same seed
-    (`family_member(kind, seed)`), so that every bag holds another shape."""
+    (`family_member(kind, seed)`), so that every bag holds another shape (the clutter is
+    drawn from the same seed but placed around that threat, so it differs from the procedural
+    bag's)."""
     threat = family_member(kind, seed) if family and kind is not None else kind
     return sim.make_bag(jax.random.key(seed), threat=threat, textures="procedural")
 
