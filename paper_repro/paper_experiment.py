@@ -98,7 +98,7 @@ def bags_of(split: str, kind: str, n_bags: int, n_free: int):
 def detector_recipe_of(kind, args):
     """The detector's recipe name: `twin-<kind>` (None: the default), with --family
     `twin-<kind>-family`."""
-    return f"twin-{kind}-family" if getattr(args, "family", False) else None
+    return f"twin-{kind}-family" if args.family else None
 
 
 def cache_key(kind, seed, threat, args) -> str:
@@ -106,7 +106,7 @@ def cache_key(kind, seed, threat, args) -> str:
     detector and reference grid), the detector's recipe file (`twin_model_key`) and the
     package versions."""
     size = [args.small, SMALL_REFERENCES] if args.small else [args.small]
-    size += ["family"] if getattr(args, "family", False) else []
+    size += ["family"] if args.family else []
     model = pipelines.twin_model_key(kind, quick=args.small, recipe=detector_recipe_of(kind, args))
     text = json.dumps(
         [kind, seed, threat, args.views, args.step, *size, model, xrayjax.package_versions()],
