@@ -122,7 +122,10 @@ class Sequences:
     def __init__(self, kind, args):
         self.kind, self.args = kind, args
         self.model = self.references = self.detect_config = None
-        self.rig = sim.Rig()
+        self.recipe = pipelines.twin_recipe(
+            kind, quick=args.small, recipe=detector_recipe_of(kind, args)
+        )
+        self.rig = self.recipe.make_rig()
         self.train_s = self.reference_s = 0.0
         self.cache = pathlib.Path(args.cache)
         self.cache.mkdir(parents=True, exist_ok=True)
@@ -133,7 +136,7 @@ class Sequences:
         if self.model is not None:
             return
         name = detector_recipe_of(self.kind, self.args)
-        recipe = pipelines.twin_recipe(self.kind, quick=self.args.small, recipe=name)
+        recipe = self.recipe
         path = self.cache / f"model_{self.kind}_{cache_key(self.kind, 0, None, self.args)}.npz"
         t0 = time.time()
         if path.is_file() and not self.args.fresh:
@@ -450,9 +453,8 @@ def run_kind(kind, args, report, recipe):
     )
     entry["confusion"] = {"labels": list(labels), "matrix": cm.tolist()}
     entry["separation"] = pair_separation(seqs, 0.0)
-    rig = sim.Rig()
     exposures = {
-        f"bag {seed}": exposure(seed, threat, rig, EXPOSURE_STEP_DEG[args.small], args.family)
+        f"bag {seed}": exposure(seed, threat, source.rig, EXPOSURE_STEP_DEG[args.small], args.family)
         for seed, threat in tqdm(bags, desc=f"{kind}: exposure", unit="bag", leave=False)
         if threat is not None
     }
@@ -461,6 +463,7 @@ def run_kind(kind, args, report, recipe):
     )
     entry["runtime_s"] = time.time() - t0
     entry["family"] = bool(args.family)
+    entry["packages"] = xrayjax.package_versions()
     report[kind] = entry
     return settings, entry
 
@@ -504,6 +507,21 @@ def pct(v, q):
     return f"{np.percentile(v, q):.1f}" if len(v) else "-"
 
 
+def keep_other_threats(report, path) -> list[str]:
+    """The threats the file at `path` (an earlier run's JSON of the same tables) holds and
+    this run did not inspect, copied into `report` (so that a run of one threat keeps the
+    other's tables): their names."""
+    if not path.is_file():
+        return []
+    earlier = json.loads(path.read_text())
+    kept = [k for k in THREATS if k not in report and k in earlier]
+    for kind in kept:
+        report[kind] = earlier[kind] | {
+            "packages": earlier[kind].get("packages", earlier.get("packages"))
+        }
+    return kept
+
+
 def write(report, args):
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -514,6 +532,7 @@ def write(report, args):
     )
     if args.bags and not args.small and args.split == "test" and args.bags != 2:
         suffix += f"_{args.bags}bags"
+    kept = keep_other_threats(report, out / f"paper_experiment{suffix}.json")
     L = [
         f"# The paper's experiment on digital-twin recorded sequences ({args.split} split)",
         "",
@@ -548,6 +567,14 @@ def write(report, args):
         L += [
             f"## {kind}: {len(e['bags']) - 1} bags with the threat ({n_p} inspections), 1 threat-free bag",
             "",
+        ]
+        if kind in kept:
+            L += [
+                f"Kept from this file's earlier run (this run did not inspect the {kind}); "
+                f"packages of that run: {', '.join(f'{k} {v}' for k, v in e['packages'].items())}.",
+                "",
+            ]
+        L += [
             "| method | a_o > 0.3 (Pr / Re / F1) | a_o > 0.4 | a_o > 0.5 | paper, a_o > 0.3 | 95% interval of F1 (0.3) | false alarms per inspection, threat-free bag | mean views |",
             "|---|---|---|---|---|---|---|---|",
         ]
@@ -712,9 +739,7 @@ def main(argv=None):
         missing = [k for k in kinds if not (ROOT / "recipes" / f"twin-{k}-family.toml").is_file()]
         if missing:
             parser.error(
-                f"--family: no recipes/twin-<threat>-family.toml for {', '.join(missing)} "
-                "(the razor-blade family's blades are too faint at 60 keV for SIFT keypoints, "
-                "threat_realism.md); pass --threat handgun"
+                f"--family: no recipes/twin-<threat>-family.toml for {', '.join(missing)}"
             )
     if args.record_only:
         for kind in kinds:
@@ -758,6 +783,13 @@ def main(argv=None):
                 "test": {k: [b for b, _ in bags_of("test", k, 10, 1)] for k in kinds},
             },
         }
+        if args.protocol.is_file():  # the threats this run did not choose for stay as they are
+            earlier = pipelines.load_recipe(args.protocol)
+            for kind in THREATS:
+                if kind in earlier and kind not in kinds:
+                    data[kind] = earlier[kind]
+                    for part in ("development", "test"):
+                        data["split"][part][kind] = earlier["split"][part][kind]
         for kind, (settings, entry) in chosen.items():
             data[kind] = {
                 "plain": settings["plain"],

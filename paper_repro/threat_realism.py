@@ -25,14 +25,17 @@ on the real reference set's descriptors), beside that between two halves of the 
 set. Masks: on a flat background, the pixels at least 7% darker than the background; in
 clutter (B0079, the scenes), the near-opaque pixels (displayed
 attenuation above 1.6), which only steel reaches; the twin's renders are measured both ways.
-The blade family is also rendered with the rig's effective energy at 40 and 30 keV instead of
-60 keV, and at 40 keV with a detector blur of 0.15 mm instead of 0.6 mm (a sensitivity: a
+The blade family is also rendered with the rig's effective energy at 40, 35 and 30 keV instead
+of 60 keV, and at 40 keV with a detector blur of 0.15 mm instead of 0.6 mm (a sensitivity: a
 thin blade's contrast depends on the beam's spectrum, which the twin's single-energy rig does
-not model, and its small features on the blur).
+not model, and its small features on the blur; `recipes/twin-razor_blade-family.toml` takes
+its rig's energy from these figures).
 
 Writes `threat_realism{_small}.{md,json}` and a figure of twin members
 `threat_realism_members{_small}.png` into the results folder. Only twin images are written:
-GDXray pixels never leave the process. A measurement: no setting is chosen on it.
+GDXray pixels never leave the process. A measurement; the one setting taken from it (the
+razor-blade family's rig energy, from the blades' attenuation against B0051's, GDXray
+training crops) is recorded, with these figures, in the recipe that uses it.
 """
 
 import argparse
@@ -69,7 +72,7 @@ SEED = {"handgun": 41000, "razor_blade": 42000}
 # Sensitivity of a blade's contrast and detail to the rig: the family also rendered with the
 # rig's effective energy lowered (keV) and its detector blur narrowed (mm; None: the rig's);
 # the library's rig stays as it is (60 keV, 0.6 mm).
-SENSITIVITY = {"razor_blade": ((40.0, None), (30.0, None), (40.0, 0.15))}
+SENSITIVITY = {"razor_blade": ((40.0, None), (35.0, None), (30.0, None), (40.0, 0.15))}
 WITHIN = 1.5
 
 

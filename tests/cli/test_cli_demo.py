@@ -165,15 +165,28 @@ def test_demo_names_a_bad_recipe(tmp_path, capsys):
         (["--step", "7"], "--step: expected a divisor of 360 degrees, got 7"),
         (["--out", "no/such/folder/demo.png"], "--out: the folder 'no/such/folder' does not"),
         (["--out", "demo.jpg"], r"--out: expected a \.png file"),
-        (
-            ["--family", "--threat", "razor_blade"],
-            r"--family: no family detector recipe for the razor_blade \(twin-razor_blade-family",
-        ),
     ],
 )
 def test_demo_checks_its_arguments_before_any_work(flags, message, monkeypatch, capsys):
     monkeypatch.setattr(detection, "train_aism", _must_not_train)
     _fails([*DEMO, *flags], message, capsys)
+
+
+def test_demo_names_a_missing_family_recipe(monkeypatch, capsys):
+    found = pipelines.recipe_path
+
+    def without_the_razor_family(recipe):
+        if recipe == "twin-razor_blade-family":
+            raise ValueError(f"recipe: no recipe named {recipe!r}")
+        return found(recipe)
+
+    monkeypatch.setattr(pipelines, "recipe_path", without_the_razor_family)
+    monkeypatch.setattr(detection, "train_aism", _must_not_train)
+    _fails(
+        [*DEMO, "--family", "--threat", "razor_blade"],
+        r"--family: no family detector recipe for the razor_blade \(twin-razor_blade-family",
+        capsys,
+    )
 
 
 @pytest.mark.parametrize("flags", [["--seed", "-1"], ["--start", "nan"], ["--step", "0"]])

@@ -371,3 +371,82 @@ def test_training_renders_of_a_family_recipe_are_its_members():
         np.testing.assert_array_equal(np.asarray(scene.threat.parameters), np.asarray(want))
     (plain,) = pipelines.twin_recipe("handgun").threat_scenes()
     assert isinstance(plain.threat, sim.Slabs)
+
+
+def _rig_fields(rig) -> dict[str, float]:
+    return {name: float(getattr(rig, name)) for name in pipelines.RIG_FIELDS}
+
+
+def test_a_recipes_rig_table_sets_the_rig_of_its_system():
+    data = pipelines.load_recipe("twin-razor_blade-family")
+    spec = pipelines.twin_recipe("razor_blade", recipe="twin-razor_blade-family")
+    want = _rig_fields(sim.Rig()) | {k: float(v) for k, v in data["rig"].items()}
+    assert _rig_fields(spec.make_rig()) == want
+    assert float(spec.make_rig().energy_kev) != float(sim.Rig().energy_kev)
+    # the quick variant keeps the file's rig; a recipe without [rig] has the default rig
+    quick = pipelines.twin_recipe("razor_blade", quick=True, recipe="twin-razor_blade-family")
+    assert _rig_fields(quick.make_rig()) == want
+    for kind in sim.THREATS:
+        assert _rig_fields(pipelines.twin_recipe(kind).make_rig()) == _rig_fields(sim.Rig())
+
+
+def _rig_edited(tmp_path, old: str, new: str) -> pathlib.Path:
+    text = pipelines.recipe_path("twin-razor_blade-family").read_text()
+    assert text.count(old) == 1, old
+    path = tmp_path / "rig.toml"
+    path.write_text(text.replace(old, new))
+    return path
+
+
+@pytest.mark.parametrize(
+    "new, message",
+    [
+        ("energy_kev = 5.0", r"\[rig\]: not a valid rig \(energy_kev: expected a value in \[10"),
+        ("energy_kev = 'low'", r"\[rig\] energy_kev: expected a finite number, got 'low'"),
+        ("energy_kev = inf", r"\[rig\] energy_kev: expected a finite number"),
+        ("binning = 2", r"\[rig\] binning: not a field of sim.Rig a recipe may set"),
+        ("photons = 0.0", r"\[rig\]: not a valid rig \(photons: expected a positive"),
+    ],
+)
+def test_a_bad_rig_table_is_named(tmp_path, new, message):
+    # a new value replaces the energy; another field joins it
+    replaced = new if new.startswith("energy_kev") else f"energy_kev = 35.0\n{new}"
+    path = _rig_edited(tmp_path, "energy_kev = 35.0", replaced)
+    with pytest.raises(ValueError, match=f"recipe rig.toml: {message}"):
+        pipelines.twin_recipe("razor_blade", recipe=path)
+
+
+def test_the_quick_table_may_replace_rig_fields(tmp_path):
+    path = _rig_edited(tmp_path, "[quick]\n", "[quick.rig]\nblur_mm = 0.3\n\n[quick]\n")
+    full = pipelines.twin_recipe("razor_blade", recipe=path).make_rig()
+    quick = pipelines.twin_recipe("razor_blade", quick=True, recipe=path).make_rig()
+    assert float(quick.blur_mm) == 0.3 and float(full.blur_mm) == float(sim.Rig().blur_mm)
+    assert float(quick.energy_kev) == float(full.energy_kev) == 35.0
+
+
+def test_training_renders_use_the_recipes_rig(monkeypatch):
+    spec = pipelines.twin_recipe("razor_blade", quick=True, recipe="twin-razor_blade-family")
+    seen = []
+
+    def train(crops, config, negatives=None):
+        seen.extend(crops)
+        raise KeyboardInterrupt  # the renders are all this test needs
+
+    monkeypatch.setattr(detection, "train_aism", train)
+    with pytest.raises(KeyboardInterrupt):
+        pipelines.twin_detector("razor_blade", quick=True, recipe="twin-razor_blade-family")
+    # the first render: the first member face-on, noise key the first split of key(7)
+    scene = spec.threat_scenes()[0]
+    gamma, tilt = spec.train_poses[0]
+    _, key = jax.random.split(jax.random.key(7))
+
+    def crop(rig):
+        image = np.asarray(
+            sim.render(scene, rig, np.deg2rad(gamma), key, tilt=np.deg2rad(tilt), quantize=True)
+        )
+        box = np.asarray(sim.threat_box(scene, rig, np.deg2rad(gamma), np.deg2rad(tilt)))
+        return detection.crop_around(image, box)
+
+    assert len(seen) == spec.members * len(spec.train_poses)
+    np.testing.assert_array_equal(seen[0], crop(spec.make_rig()))
+    assert not np.array_equal(seen[0], crop(sim.Rig()))

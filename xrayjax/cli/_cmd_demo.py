@@ -116,9 +116,7 @@ def run(args: argparse.Namespace) -> int:
                 pipelines.recipe_path(args.recipe)
             except (FileNotFoundError, ValueError):
                 raise SystemExit(
-                    f"--family: no family detector recipe for the {kind} "
-                    f"({args.recipe}.toml); the family's razor blades are too faint at the "
-                    "rig's 60 keV for SIFT keypoints"
+                    f"--family: no family detector recipe for the {kind} ({args.recipe}.toml)"
                 ) from None
         if args.protocol is None:
             args.protocol = "twin-paper-protocol-family"

@@ -52,6 +52,7 @@ from ._sequences import (
 )
 from ._series import Series as Series, read_series as read_series, record_series as record_series
 from ._twin import (
+    RIG_FIELDS as RIG_FIELDS,
     BagViews as BagViews,
     TwinRecipe as TwinRecipe,
     TwinSystem as TwinSystem,

@@ -161,7 +161,7 @@ def paper_twin_system(
         )
     method_from_settings(kind, "q", True, settings[kind])  # its values checked now
     log = _log if verbose else _quiet
-    rig = sim.Rig()
+    rig = spec.make_rig()
     store = None if cache is False or cache is None else _Cache(kind, quick, recipe, cache, log)
     grid = _reference_grid(quick)
     t0 = time.time()

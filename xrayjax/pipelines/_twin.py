@@ -76,6 +76,8 @@ class TwinRecipe:
       member of its own seed (`family_bag`); `reference_members`: the paper's reference
       poses (`paper_reference_poses`) are rendered of the first this many training members
       (0: of the procedural threat).
+    - `rig`: (field, value) pairs that replace `sim.Rig`'s defaults for every render of the
+      recipe's system (training, references, bags; `make_rig`); empty: the default rig.
     """
 
     kind: str
@@ -91,6 +93,11 @@ class TwinRecipe:
     members: int = 0
     member_seed: int = 0
     reference_members: int = 0
+    rig: tuple[tuple[str, float], ...] = ()
+
+    def make_rig(self) -> sim.Rig:
+        """The rig every render of this recipe's system uses: `sim.Rig` with `rig`'s fields."""
+        return sim.Rig(**dict(self.rig))
 
     def threat_scenes(self) -> list[sim.Scene]:
         """The threat alone as the training renders show it: the procedural threat of
@@ -149,7 +156,31 @@ _SETTINGS = (
     "detect",
     "inspection",
 )
-_OPTIONAL = ("members", "member_seed", "reference_members")
+_OPTIONAL = ("members", "member_seed", "reference_members", "rig")
+# The fields of `sim.Rig` a recipe's `[rig]` table may set (scalars of its physics and display).
+RIG_FIELDS = (
+    "energy_kev",
+    "white",
+    "black",
+    "gain",
+    "photons",
+    "blur_mm",
+    "read_noise",
+    "scatter",
+    "scatter_mm",
+)
+
+
+def _rig(read: _Reader, value: Any) -> tuple[tuple[str, float], ...]:
+    table = read.table("[rig]", value, "a [rig] table")
+    read.keys("[rig]", table, RIG_FIELDS, "a field of sim.Rig a recipe may set")
+    fields = tuple((key, read.number(f"[rig] {key}", v, finite=True)) for key, v in table.items())
+    try:
+        sim.Rig(**dict(fields))
+    except ValueError as error:
+        raise read.error("[rig]", f"not a valid rig ({error})") from None
+    return fields
+
 _RECORD = ("name", "chosen_by", "split", "development")
 
 
@@ -184,8 +215,8 @@ def twin_recipe(
         for key, value in variant.items():
             if key not in (*_SETTINGS, *_OPTIONAL) or key == "kind":
                 raise read.error(f"[quick] {key}", "not a setting it can replace")
-            if key in ("train", "detect", "inspection"):
-                base = data.get(key)
+            if key in ("train", "detect", "inspection", "rig"):
+                base = data.get(key, {} if key == "rig" else None)
                 if not isinstance(base, dict) or not isinstance(value, dict):
                     read.fail(f"[quick.{key}]", "a table, as the file's", value)
                 value = {**base, **value}
@@ -212,6 +243,7 @@ def twin_recipe(
         members=_count(read, "members", data.get("members", 0)),
         member_seed=_count(read, "member_seed", data.get("member_seed", 0)),
         reference_members=_count(read, "reference_members", data.get("reference_members", 0)),
+        rig=_rig(read, data.get("rig", {})),
     )
     if out.reference_members > out.members:
         read.fail(
@@ -396,7 +428,7 @@ def twin_detector(
     """
     spec = twin_recipe(kind, quick, recipe)
     log = _log if verbose else _quiet
-    rig = sim.Rig()
+    rig = spec.make_rig()
     scenes = spec.threat_scenes()
     t0 = time.time()
     crops = []
@@ -614,7 +646,7 @@ def twin_system(
     """
     spec = twin_recipe(kind, quick, recipe)
     log = _log if verbose else _quiet
-    rig = sim.Rig()
+    rig = spec.make_rig()
     scene = spec.threat_scenes()[0]
     store = None if cache is False or cache is None else _Cache(kind, quick, recipe, cache, log)
     t0 = time.time()
