@@ -334,8 +334,9 @@ def exposure(seed, kind, rig, step_deg=10.0, family=False):
     bag = pipelines.family_bag(seed, kind, family)
     vis, contrast = [], []
     for g in np.deg2rad(np.arange(0.0, 180.0, step_deg)):
-        vis.append(float(sim.visibility(bag, rig, g)))
-        contrast.append(float(sim.threat_contrast(bag, rig, g)))
+        v, c = sim.threat_exposure(bag, rig, g)
+        vis.append(float(v))
+        contrast.append(float(c))
     good = np.asarray(vis) >= GOOD_VISIBILITY
     c = np.asarray(contrast)[good]
     return {
@@ -519,6 +520,21 @@ def keep_other_threats(report, path) -> list[str]:
         report[kind] = earlier[kind] | {
             "packages": earlier[kind].get("packages", earlier.get("packages"))
         }
+    return kept
+
+
+def keep_other_recipe_threats(data, path, kinds) -> list[str]:
+    """The threats the protocol recipe at `path` holds and a `--choose` run for `kinds` did
+    not choose for: their settings, figures and splits copied into `data` (the recipe about
+    to be written), so that they stay as they are; their names."""
+    if not pathlib.Path(path).is_file():
+        return []
+    earlier = pipelines.load_recipe(path)
+    kept = [k for k in THREATS if k in earlier and k not in kinds]
+    for kind in kept:
+        data[kind] = earlier[kind]
+        for part in ("development", "test"):
+            data["split"][part][kind] = earlier["split"][part][kind]
     return kept
 
 
@@ -783,13 +799,7 @@ def main(argv=None):
                 "test": {k: [b for b, _ in bags_of("test", k, 10, 1)] for k in kinds},
             },
         }
-        if args.protocol.is_file():  # the threats this run did not choose for stay as they are
-            earlier = pipelines.load_recipe(args.protocol)
-            for kind in THREATS:
-                if kind in earlier and kind not in kinds:
-                    data[kind] = earlier[kind]
-                    for part in ("development", "test"):
-                        data["split"][part][kind] = earlier["split"][part][kind]
+        keep_other_recipe_threats(data, args.protocol, kinds)
         for kind, (settings, entry) in chosen.items():
             data[kind] = {
                 "plain": settings["plain"],

@@ -64,3 +64,42 @@ def test_quick_run_of_the_protocol(paper_experiment, tmp_path):
         assert 0 <= bag["good_views"] <= bag["scan_views"] == 6
         assert 0.0 <= bag["contrast_median"] <= bag["contrast_max"]
     assert (tmp_path / "paper_experiment_small.md").read_text().count("| Q-active + G |") == 2
+
+
+def test_a_run_of_one_threat_keeps_the_others_tables(paper_experiment, tmp_path):
+    path = tmp_path / "paper_experiment_family.json"
+    assert paper_experiment.keep_other_threats({}, path) == []  # no earlier file
+    earlier = {
+        "packages": {"xrayjax": "0.0.1"},
+        "handgun": {"rows": {"Q-active": 1}, "bags": [1, 2]},
+        "razor_blade": {"rows": {"Q-active": 2}, "bags": [3, 4]},
+    }
+    path.write_text(json.dumps(earlier))
+    report = {"razor_blade": {"rows": {"Q-active": 3}, "bags": [5, 6]}}
+    assert paper_experiment.keep_other_threats(report, path) == ["handgun"]
+    assert report["handgun"] == earlier["handgun"] | {"packages": {"xrayjax": "0.0.1"}}
+    assert report["razor_blade"] == {"rows": {"Q-active": 3}, "bags": [5, 6]}  # this run's
+    both = {"handgun": {}, "razor_blade": {}}
+    assert paper_experiment.keep_other_threats(both, path) == [] and both["handgun"] == {}
+
+
+def test_choosing_for_one_threat_keeps_the_others_recipe(paper_experiment, tmp_path):
+    path = tmp_path / "protocol.toml"
+    split = {"development": {"handgun": [1, 2]}, "test": {"handgun": [3, 4]}}
+    old = {"name": "p", "split": split, "handgun": {"plain": {"score_threshold": 1.5}}}
+    pipelines.write_recipe(path, old)
+    data = {
+        "name": "p",
+        "split": {"development": {"razor_blade": [5]}, "test": {"razor_blade": [6]}},
+        "razor_blade": {"plain": {"score_threshold": 0.5}},
+    }
+    kept = paper_experiment.keep_other_recipe_threats(data, path, ("razor_blade",))
+    assert kept == ["handgun"]
+    assert data["handgun"] == {"plain": {"score_threshold": 1.5}}
+    assert data["split"]["development"] == {"razor_blade": [5], "handgun": [1, 2]}
+    assert data["split"]["test"] == {"razor_blade": [6], "handgun": [3, 4]}
+    # a threat chosen again is this run's
+    again = {"name": "p", "split": {"development": {}, "test": {}}, "handgun": {"plain": {}}}
+    assert paper_experiment.keep_other_recipe_threats(again, path, ("handgun",)) == []
+    assert again["handgun"] == {"plain": {}}
+    assert paper_experiment.keep_other_recipe_threats({}, tmp_path / "none.toml", ()) == []

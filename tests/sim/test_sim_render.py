@@ -518,6 +518,19 @@ def test_threat_contrast_is_beer_lambert_over_the_clutter_in_front():
     assert 0.5 * expected < blurred < got
 
 
+def test_threat_exposure_is_visibility_and_contrast_at_once():
+    rig = sim.Rig(binning=8)
+    bag = sim.make_bag(jax.random.key(22001), threat="razor_blade", textures="procedural")
+    for gamma, tilt in ((0.3, 0.0), (1.4, 0.2)):
+        vis, contrast = sim.threat_exposure(bag, rig, gamma, tilt)
+        assert float(vis) == float(sim.visibility(bag, rig, gamma, tilt))
+        assert float(contrast) == float(sim.threat_contrast(bag, rig, gamma, tilt))
+        sharp = sim.threat_exposure(bag, rig, gamma, tilt, blur=False)[1]
+        assert float(sharp) == float(sim.threat_contrast(bag, rig, gamma, tilt, blur=False))
+    with pytest.raises(ValueError, match="no threat"):
+        sim.threat_exposure(sim.make_scene([_plate("aluminium", 30.0, 5.0, 0.0)]), rig, 0.0)
+
+
 def test_threat_contrast_refuses_a_scene_without_threat():
     scene = sim.make_scene([_plate("aluminium", 30.0, 5.0, 0.0)])
     with pytest.raises(ValueError, match="no threat"):

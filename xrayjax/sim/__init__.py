@@ -69,5 +69,6 @@ from ._views import (
     sequence as sequence,
     threat_box as threat_box,
     threat_contrast as threat_contrast,
+    threat_exposure as threat_exposure,
     visibility as visibility,
 )

@@ -113,9 +113,14 @@ def visibility(
     _require_threat(scene)
     gamma = _check_angle(gamma, "gamma")
     tilt = _check_angle(tilt, "tilt")
-    here = line_integrals(scene, rig, gamma, tilt, only_threat=True)
+    own = line_integrals(scene, rig, gamma, tilt, only_threat=True)
+    return _visibility(own, scene, rig, gamma, tilt)
+
+
+def _visibility(own, scene, rig, gamma, tilt):
+    """`visibility` from the threat's own line integrals `own` at (gamma, tilt)."""
     ref = line_integrals(_face_on(scene, rig, gamma, tilt), rig, gamma, tilt, only_threat=True)
-    area = jnp.sum(here > FOOTPRINT_THRESHOLD)
+    area = jnp.sum(own > FOOTPRINT_THRESHOLD)
     ref_area = jnp.sum(ref > FOOTPRINT_THRESHOLD)
     return (area / jnp.maximum(ref_area, 1)).astype(rig.source_object_mm.dtype)
 
@@ -142,12 +147,41 @@ def threat_contrast(
     _require_threat(scene)
     gamma = _check_angle(gamma, "gamma")
     tilt = _check_angle(tilt, "tilt")
-    total = line_integrals(scene, rig, gamma, tilt)
     own = line_integrals(scene, rig, gamma, tilt, only_threat=True)
+    return _contrast(own, scene, rig, gamma, tilt, blur)
+
+
+def _contrast(own, scene, rig, gamma, tilt, blur):
+    """`threat_contrast` from the threat's own line integrals `own` at (gamma, tilt)."""
+    total = line_integrals(scene, rig, gamma, tilt)
     change = display(total - own, rig, blur=blur) - display(total, rig, blur=blur)
     inside = own > FOOTPRINT_THRESHOLD
     median = jnp.nanmedian(jnp.where(inside, change, jnp.nan))
     return jnp.where(jnp.any(inside), median, 0.0).astype(total.dtype)
+
+
+def threat_exposure(
+    scene: Scene,
+    rig: Rig,
+    gamma: Float[ArrayLike, ""],
+    tilt: Float[ArrayLike, ""] = 0.0,
+    *,
+    blur: bool = True,
+) -> tuple[Float[Array, ""], Float[Array, ""]]:
+    """`(visibility, threat_contrast)` of one view, the threat's own line integrals computed
+    once for both (three line-integral passes instead of four).
+
+    **Returns:** the two scalars, as `visibility(scene, rig, gamma, tilt)` and
+    `threat_contrast(scene, rig, gamma, tilt, blur=blur)` give them.
+    """
+    _require_threat(scene)
+    gamma = _check_angle(gamma, "gamma")
+    tilt = _check_angle(tilt, "tilt")
+    own = line_integrals(scene, rig, gamma, tilt, only_threat=True)
+    return (
+        _visibility(own, scene, rig, gamma, tilt),
+        _contrast(own, scene, rig, gamma, tilt, blur),
+    )
 
 
 def sequence(
