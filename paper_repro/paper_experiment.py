@@ -455,7 +455,9 @@ def run_kind(kind, args, report, recipe):
     entry["confusion"] = {"labels": list(labels), "matrix": cm.tolist()}
     entry["separation"] = pair_separation(seqs, 0.0)
     exposures = {
-        f"bag {seed}": exposure(seed, threat, source.rig, EXPOSURE_STEP_DEG[args.small], args.family)
+        f"bag {seed}": exposure(
+            seed, threat, source.rig, EXPOSURE_STEP_DEG[args.small], args.family
+        )
         for seed, threat in tqdm(bags, desc=f"{kind}: exposure", unit="bag", leave=False)
         if threat is not None
     }
@@ -754,9 +756,7 @@ def main(argv=None):
     if args.family:
         missing = [k for k in kinds if not (ROOT / "recipes" / f"twin-{k}-family.toml").is_file()]
         if missing:
-            parser.error(
-                f"--family: no recipes/twin-<threat>-family.toml for {', '.join(missing)}"
-            )
+            parser.error(f"--family: no recipes/twin-<threat>-family.toml for {', '.join(missing)}")
     if args.record_only:
         for kind in kinds:
             source = Sequences(kind, args)

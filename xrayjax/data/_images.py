@@ -75,9 +75,7 @@ def decode_image(data: bytes, name: str = "image", *, keep_16bit: bool = False) 
     return np.ascontiguousarray(image)
 
 
-def read_image(
-    path: str | os.PathLike, *, keep_16bit: bool = False
-) -> UInt[np.ndarray, "h w"]:
+def read_image(path: str | os.PathLike, *, keep_16bit: bool = False) -> UInt[np.ndarray, "h w"]:
     """Reads an image file as a 2-D 8-bit gray image.
 
     8-bit gray images are returned unchanged. Colour images (3 channels, BGR as OpenCV

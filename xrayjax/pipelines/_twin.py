@@ -181,6 +181,7 @@ def _rig(read: _Reader, value: Any) -> tuple[tuple[str, float], ...]:
         raise read.error("[rig]", f"not a valid rig ({error})") from None
     return fields
 
+
 _RECORD = ("name", "chosen_by", "split", "development")
 
 
