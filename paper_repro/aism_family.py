@@ -217,16 +217,22 @@ class Model:
     renders: TwinRenders
 
 
+# Training poses a development run may add (--wide-poses; stage angle, tilt in degrees from
+# face-on): turned and tilted twice as far as the recipes' widest, for guns lying at any pose.
+WIDE_POSES = ((40.0, 0.0), (-40.0, 0.0), (0.0, 30.0), (0.0, -30.0))
+
+
 def models_of(
     small: bool,
     members: int | None,
     clutter_bags: int | None = None,
     calibration_bags: int | None = None,
+    wide_poses: bool = False,
 ) -> list[Model]:
     """The compared models from their recipes (`members`, `clutter_bags` and
     `calibration_bags` override the twin recipes': the last keeps the recipe's first
-    calibration bags and adds bags of seeds from `CALIBRATION_SEED + 1`; the quick run takes
-    `SMALL`'s sizes)."""
+    calibration bags and adds bags of seeds from `CALIBRATION_SEED + 1`; `wide_poses` adds
+    `WIDE_POSES` to the recipes' training poses; the quick run takes `SMALL`'s sizes)."""
     out = []
     for name in TWIN_RECIPES:
         recipe = detector_recipe(name)
@@ -236,6 +242,8 @@ def models_of(
         if clutter_bags is not None:
             seeds = tuple(CLUTTER_SEED + 1 + j for j in range(clutter_bags))
             renders = dataclasses.replace(renders, clutter_seeds=seeds)
+        if wide_poses:
+            renders = dataclasses.replace(renders, poses=(*renders.poses, *WIDE_POSES))
         if calibration_bags is not None:
             own = renders.calibration_seeds[:calibration_bags]
             extra = range(CALIBRATION_SEED + 1, CALIBRATION_SEED + 1 + calibration_bags - len(own))
@@ -496,6 +504,11 @@ def main(argv=None) -> int:
         help="threat-free calibration bags per model (development runs; the recipe's, then "
         f"seeds from {CALIBRATION_SEED + 1})",
     )
+    parser.add_argument(
+        "--wide-poses",
+        action="store_true",
+        help="development runs: the twin recipes' training poses and WIDE_POSES",
+    )
     parser.add_argument("--gdxray", default=None, help="GDXray root (default: $XRAYJAX_GDXRAY)")
     parser.add_argument("--out", default=str(RESULTS), help="results folder")
     args = parser.parse_args(argv)
@@ -508,6 +521,8 @@ def main(argv=None) -> int:
             f"--clutter-bags: expected an integer >= 0 with --split dev, got {args.clutter_bags}"
             f"{' with --split test' if args.split == 'test' else ''}"
         )
+    if args.wide_poses and args.split == "test":
+        parser.error("--wide-poses: only with --split dev (the test run takes the recipes')")
     data = gdx.open_gdxray(args.gdxray)
     if data is None:
         return 1
@@ -518,7 +533,9 @@ def main(argv=None) -> int:
             "--calibration-bags: expected an integer >= 1 with --split dev, got "
             f"{args.calibration_bags}{' with --split test' if args.split == 'test' else ''}"
         )
-    models = models_of(args.small, args.members, args.clutter_bags, args.calibration_bags)
+    models = models_of(
+        args.small, args.members, args.clutter_bags, args.calibration_bags, args.wide_poses
+    )
     rig = sim.Rig()
     n_comp = SMALL["composites"] if args.small else N_COMPOSITES
     n_dev_bags = SMALL["dev_bags"] if args.small else DEV_BAGS
@@ -591,6 +608,7 @@ def main(argv=None) -> int:
         "members_override": args.members,
         "clutter_bags_override": args.clutter_bags,
         "calibration_bags_override": args.calibration_bags,
+        "wide_poses": bool(args.wide_poses),
         "twin_render_s": render_s,
         "n_training_crops": {},
         "train_s": {},
@@ -672,6 +690,7 @@ def main(argv=None) -> int:
         + (f"_m{args.members}" if args.members is not None else "")
         + (f"_c{args.clutter_bags}" if args.clutter_bags is not None else "")
         + (f"_cal{args.calibration_bags}" if args.calibration_bags is not None else "")
+        + ("_wide" if args.wide_poses else "")
         + ("_small" if args.small else "")
     )
     out.mkdir(parents=True, exist_ok=True)
@@ -773,7 +792,8 @@ def report_lines(report, args) -> list[str]:
         f"{' --split dev' if args.split == 'dev' else ''}"
         f"{f' --members {args.members}' if args.members else ''}"
         f"{f' --clutter-bags {args.clutter_bags}' if args.clutter_bags is not None else ''}"
-        f"{f' --calibration-bags {args.calibration_bags}' if args.calibration_bags else ''}` "
+        f"{f' --calibration-bags {args.calibration_bags}' if args.calibration_bags else ''}"
+        f"{' --wide-poses' if args.wide_poses else ''}` "
         "(module docstring: the "
         f"protocol); recipes {', '.join(f'`{r}`' for r in report['recipes'].values())}. "
         f"Twin training renders: {base.members} members of the handgun family "

@@ -213,6 +213,17 @@ def test_more_calibration_bags_keep_the_recipes_first(aism_family):
     assert fewer.calibration_seeds == own[:1]
 
 
+def test_wide_poses_add_to_the_recipes_poses(aism_family, capsys):
+    own = aism_family.models_of(False, None)[0].renders.poses
+    twin, both, crops_only = aism_family.models_of(False, None, wide_poses=True)
+    assert twin.renders.poses == (*own, *aism_family.WIDE_POSES)
+    assert both.renders.poses == twin.renders.poses
+    assert len(set(twin.renders.poses)) == len(twin.renders.poses)  # no pose twice
+    with pytest.raises(SystemExit):
+        aism_family.main(["--wide-poses"])
+    assert "--wide-poses: only with --split dev" in capsys.readouterr().err
+
+
 def test_training_bags_in_clutter_are_an_override_or_a_recipe_key(aism_family, tmp_path):
     (twin, _, crops_only) = aism_family.models_of(False, None, 3)
     seeds = twin.renders.clutter_seeds
