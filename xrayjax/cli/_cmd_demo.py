@@ -201,19 +201,20 @@ def run(args: argparse.Namespace) -> int:
         seen = {s.index for s in result.steps}
         truth = [bag.truth(i) if i in seen else None for i in range(len(bag))]
         if result.final_step is None:
-            print("ground truth: the threat was missed")
+            short = "the threat was missed"
+            print(f"ground truth: {short}")
         else:
             step = result.steps[result.final_step]
             overlap = float(iou(result.final_box, truth[step.index]))
             verdict = "hit" if overlap > 0.3 else "false alarm"
+            short = f"{verdict} at a_o > 0.3 (a_o = {overlap:.2f})"
             print(
                 f"ground truth: a_o = {overlap:.2f} in step {result.final_step + 1} "
                 f"({verdict} at a_o > 0.3); true pose state {bag.true_state(step.index)}"
             )
-    elif result.threat:
-        print("ground truth: the bag holds no threat (false alarm)")
     else:
-        print("ground truth: the bag holds no threat")
+        short = "the bag holds no threat" + (" (false alarm)" if result.threat else "")
+        print(f"ground truth: {short}")
     import matplotlib.pyplot as plt
 
     fig = inspection_views_figure(
@@ -222,7 +223,8 @@ def run(args: argparse.Namespace) -> int:
         bag.P,
         truth=truth,
         title=f"bag {args.seed}, {method.label}: "
-        f"{'threat found' if result.threat else 'no threat found'} (stop: {result.stop})",
+        f"{'threat found' if result.threat else 'no threat found'} (stop: {result.stop}); "
+        f"ground truth: {short}",
     )
     part = out.with_name(f".{out.name}.part.png")
     fig.savefig(part, dpi=110)
