@@ -523,16 +523,16 @@ def main(argv=None) -> int:
         )
     if args.wide_poses and args.split == "test":
         parser.error("--wide-poses: only with --split dev (the test run takes the recipes')")
-    data = gdx.open_gdxray(args.gdxray)
-    if data is None:
-        return 1
-    t_start = time.time()
-    out = pathlib.Path(args.out)
     if args.calibration_bags is not None and (args.calibration_bags < 1 or args.split == "test"):
         parser.error(
             "--calibration-bags: expected an integer >= 1 with --split dev, got "
             f"{args.calibration_bags}{' with --split test' if args.split == 'test' else ''}"
         )
+    data = gdx.open_gdxray(args.gdxray)
+    if data is None:
+        return 1
+    t_start = time.time()
+    out = pathlib.Path(args.out)
     models = models_of(
         args.small, args.members, args.clutter_bags, args.calibration_bags, args.wide_poses
     )

@@ -42,7 +42,7 @@ def test_recipes_read_their_training_renders(aism_family):
 @pytest.mark.parametrize(
     ("old", "new", "message"),
     [
-        ("members = 48", "members = 0", r"\[protocol\] members: expected an integer >= 1"),
+        ("members = 96", "members = 0", r"\[protocol\] members: expected an integer >= 1"),
         ("crop_margin = 0.1\n", "", r"\[protocol\] crop_margin: missing"),
         ("gdxray_crops = false", "gdxray_crops = 1", r"gdxray_crops: expected true or false"),
         ("poses = [[0.0, 0.0],", "poses = [[0.0],", r"poses: expected a non-empty list"),
