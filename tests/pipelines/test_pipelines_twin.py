@@ -121,10 +121,13 @@ def test_twin_recipe_rejects_an_unknown_threat():
         pipelines.twin_recipe("knife")
 
 
-def _edited(tmp_path, old: str, new: str, kind: str = "handgun") -> pathlib.Path:
-    text = pipelines.recipe_path(f"twin-{kind}").read_text()
+def _edited(
+    tmp_path, old: str, new: str, recipe: str = "twin-handgun", name: str = "edited.toml"
+) -> pathlib.Path:
+    """A copy of `recipe`'s file, named `name`, with its one `old` replaced by `new`."""
+    text = pipelines.recipe_path(recipe).read_text()
     assert text.count(old) == 1, old
-    path = tmp_path / "edited.toml"
+    path = tmp_path / name
     path.write_text(text.replace(old, new))
     return path
 
@@ -308,11 +311,7 @@ def test_good_views_against_brute_force():
 
 
 def _family_edited(tmp_path, old: str, new: str) -> pathlib.Path:
-    text = pipelines.recipe_path("twin-handgun-family").read_text()
-    assert text.count(old) == 1, old
-    path = tmp_path / "family.toml"
-    path.write_text(text.replace(old, new))
-    return path
+    return _edited(tmp_path, old, new, "twin-handgun-family", "family.toml")
 
 
 def test_family_recipe_names_its_members():
@@ -391,11 +390,7 @@ def test_a_recipes_rig_table_sets_the_rig_of_its_system():
 
 
 def _rig_edited(tmp_path, old: str, new: str) -> pathlib.Path:
-    text = pipelines.recipe_path("twin-razor_blade-family").read_text()
-    assert text.count(old) == 1, old
-    path = tmp_path / "rig.toml"
-    path.write_text(text.replace(old, new))
-    return path
+    return _edited(tmp_path, old, new, "twin-razor_blade-family", "rig.toml")
 
 
 @pytest.mark.parametrize(

@@ -99,6 +99,14 @@ def _face_on(scene: Scene, rig: Rig, gamma, tilt) -> Scene:
     return eqx.tree_at(lambda sc: sc.threat.angles, scene, angles)
 
 
+def _own_integrals(scene, rig, gamma, tilt):
+    """The checked angles and the threat's own line integrals at them."""
+    _require_threat(scene)
+    gamma = _check_angle(gamma, "gamma")
+    tilt = _check_angle(tilt, "tilt")
+    return gamma, tilt, line_integrals(scene, rig, gamma, tilt, only_threat=True)
+
+
 def visibility(
     scene: Scene, rig: Rig, gamma: Float[ArrayLike, ""], tilt: Float[ArrayLike, ""] = 0.0
 ) -> Float[Array, ""]:
@@ -110,10 +118,7 @@ def visibility(
 
     **Returns:** scalar ratio (>= 0; slightly above 1 is possible for thick threats).
     """
-    _require_threat(scene)
-    gamma = _check_angle(gamma, "gamma")
-    tilt = _check_angle(tilt, "tilt")
-    own = line_integrals(scene, rig, gamma, tilt, only_threat=True)
+    gamma, tilt, own = _own_integrals(scene, rig, gamma, tilt)
     return _visibility(own, scene, rig, gamma, tilt)
 
 
@@ -144,10 +149,7 @@ def threat_contrast(
 
     **Returns:** scalar, in gray levels (>= 0; 0 for an empty footprint).
     """
-    _require_threat(scene)
-    gamma = _check_angle(gamma, "gamma")
-    tilt = _check_angle(tilt, "tilt")
-    own = line_integrals(scene, rig, gamma, tilt, only_threat=True)
+    gamma, tilt, own = _own_integrals(scene, rig, gamma, tilt)
     return _contrast(own, scene, rig, gamma, tilt, blur)
 
 
@@ -174,10 +176,7 @@ def threat_exposure(
     **Returns:** the two scalars, as `visibility(scene, rig, gamma, tilt)` and
     `threat_contrast(scene, rig, gamma, tilt, blur=blur)` give them.
     """
-    _require_threat(scene)
-    gamma = _check_angle(gamma, "gamma")
-    tilt = _check_angle(tilt, "tilt")
-    own = line_integrals(scene, rig, gamma, tilt, only_threat=True)
+    gamma, tilt, own = _own_integrals(scene, rig, gamma, tilt)
     return (
         _visibility(own, scene, rig, gamma, tilt),
         _contrast(own, scene, rig, gamma, tilt, blur),
