@@ -397,10 +397,11 @@ def _rig_edited(tmp_path, old: str, new: str) -> pathlib.Path:
     "new, message",
     [
         ("energy_kev = 5.0", r"\[rig\]: not a valid rig \(energy_kev: expected a value in \[10"),
-        ("energy_kev = 'low'", r"\[rig\] energy_kev: expected a finite number, got 'low'"),
+        ("energy_kev = 'low'", r"\[rig\] energy_kev: expected a finite number >= 0, got 'low'"),
         ("energy_kev = inf", r"\[rig\] energy_kev: expected a finite number"),
         ("binning = 2", r"\[rig\] binning: not a field of sim.Rig a recipe may set"),
         ("photons = 0.0", r"\[rig\]: not a valid rig \(photons: expected a positive"),
+        ("blur_mm = -1.0", r"\[rig\] blur_mm: expected a finite number >= 0, got -1.0"),
     ],
 )
 def test_a_bad_rig_table_is_named(tmp_path, new, message):

@@ -174,7 +174,9 @@ RIG_FIELDS = (
 def _rig(read: _Reader, value: Any) -> tuple[tuple[str, float], ...]:
     table = read.table("[rig]", value, "a [rig] table")
     read.keys("[rig]", table, RIG_FIELDS, "a field of sim.Rig a recipe may set")
-    fields = tuple((key, read.number(f"[rig] {key}", v, finite=True)) for key, v in table.items())
+    fields = tuple(  # every one of RIG_FIELDS is a physical quantity >= 0
+        (key, read.number(f"[rig] {key}", v, 0.0, finite=True)) for key, v in table.items()
+    )
     try:
         sim.Rig(**dict(fields))
     except ValueError as error:
