@@ -93,9 +93,7 @@ def score(model, config, dev_views) -> dict:
     free = sorted(free, reverse=True)
     threshold = np.nextafter(free[1], np.inf) if len(free) >= 2 else 0.0
     kept = [(s, true) for s, value, true in top if value >= threshold]
-    per_bag = {
-        str(b): sum(true for s, true in kept if s == b) for b in THREAT_BAGS
-    }
+    per_bag = {str(b): sum(true for s, true in kept if s == b) for b in THREAT_BAGS}
     return {
         "threshold": float(threshold),
         "true_views": sum(true for _, true in kept),
