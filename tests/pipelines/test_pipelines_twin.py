@@ -424,12 +424,15 @@ def test_training_renders_use_the_recipes_rig(monkeypatch):
     spec = pipelines.twin_recipe("razor_blade", quick=True, recipe="twin-razor_blade-family")
     seen = []
 
+    class Rendered(Exception):
+        """Raised in place of training: the renders are all this test needs."""
+
     def train(crops, config, negatives=None):
         seen.extend(crops)
-        raise KeyboardInterrupt  # the renders are all this test needs
+        raise Rendered
 
     monkeypatch.setattr(detection, "train_aism", train)
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(Rendered):
         pipelines.twin_detector("razor_blade", quick=True, recipe="twin-razor_blade-family")
     # the first render: the first member face-on, noise key the first split of key(7)
     scene = spec.threat_scenes()[0]
