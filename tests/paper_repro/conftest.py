@@ -43,3 +43,8 @@ def pose_confusion():
 @pytest.fixture(scope="module")
 def threat_realism():
     return _load("threat_realism")
+
+
+@pytest.fixture(scope="module")
+def family_razor_dev():
+    return _load("family_razor_dev")
